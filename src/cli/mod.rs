@@ -1,0 +1,222 @@
+//! The command-line front: argument types and the code behind each subcommand. Results
+//! go to stdout; one-line errors go to stderr with sysexits codes (64 usage, 65 bad data,
+//! 74 I/O, 78 bad config).
+pub mod check_config;
+pub mod evaluate;
+pub mod plan;
+pub mod probe;
+pub mod rapid;
+pub mod run;
+pub mod simulate;
+pub mod solve;
+pub mod solve_fourpoint;
+pub mod solve_geometry;
+
+use std::path::Path;
+
+/// sysexits EX_USAGE.
+pub const EXIT_USAGE: u8 = 64;
+/// sysexits EX_DATAERR.
+pub const EXIT_DATA: u8 = 65;
+/// sysexits EX_SOFTWARE.
+pub const EXIT_SOFTWARE: u8 = 70;
+/// sysexits EX_IOERR.
+pub const EXIT_IO: u8 = 74;
+/// sysexits EX_CONFIG.
+pub const EXIT_CONFIG: u8 = 78;
+
+/// Why a command failed; each maps to one exit code.
+#[derive(Debug, thiserror::Error)]
+pub enum CliError {
+    /// The command line itself is wrong (exit 64).
+    #[error("usage: {0}")]
+    Usage(String),
+    /// The input data is malformed or cannot give a result (exit 65). The message names
+    /// the file, line or field and the reason.
+    #[error("{0}")]
+    Data(String),
+    /// A file could not be read or written (exit 74).
+    #[error("{path}: {source}")]
+    Io {
+        /// The file.
+        path: String,
+        /// The OS error.
+        source: std::io::Error,
+    },
+    /// The configuration is invalid (exit 78); the message names the key.
+    #[error("{0}")]
+    Config(String),
+    /// Anything else that went wrong at run time (exit 70).
+    #[error("{0}")]
+    Runtime(String),
+}
+
+impl CliError {
+    /// The sysexits code for this error.
+    pub fn exit_code(&self) -> u8 {
+        match self {
+            CliError::Usage(_) => EXIT_USAGE,
+            CliError::Data(_) => EXIT_DATA,
+            CliError::Io { .. } => EXIT_IO,
+            CliError::Config(_) => EXIT_CONFIG,
+            CliError::Runtime(_) => EXIT_SOFTWARE,
+        }
+    }
+}
+
+/// One data row of a CSV input: its 1-based line number and its cells (`None` for an
+/// empty cell or `nan`, which some inputs allow).
+#[derive(Debug, Clone, PartialEq)]
+pub struct CsvRow {
+    /// 1-based line number in the file.
+    pub line: usize,
+    /// The cells, in header order.
+    pub cells: Vec<Option<f64>>,
+}
+
+impl CsvRow {
+    /// The cell `i`, or an error naming the line and column if it is empty.
+    pub fn require(&self, i: usize, header: &[&str], file: &str) -> Result<f64, CliError> {
+        self.cells[i].ok_or_else(|| {
+            CliError::Data(format!(
+                "{file}:{}: column '{}' is empty or nan",
+                self.line, header[i]
+            ))
+        })
+    }
+}
+
+/// Reads a CSV file whose first non-comment line must be exactly `header`. Lines
+/// starting with `#` and blank lines are skipped. Every cell must be a finite number,
+/// or — only where `allow_missing` — empty or `nan`.
+pub fn read_csv(path: &Path, header: &[&str], allow_missing: bool) -> Result<Vec<CsvRow>, CliError> {
+    let text = std::fs::read_to_string(path).map_err(|source| CliError::Io {
+        path: path.display().to_string(),
+        source,
+    })?;
+    parse_csv(&text, &path.display().to_string(), header, allow_missing)
+}
+
+/// [`read_csv`] on text already in memory; `file` names it in errors.
+pub fn parse_csv(
+    text: &str,
+    file: &str,
+    header: &[&str],
+    allow_missing: bool,
+) -> Result<Vec<CsvRow>, CliError> {
+    let mut rows = Vec::new();
+    let mut saw_header = false;
+    for (idx, raw) in text.lines().enumerate() {
+        let line_no = idx + 1;
+        let line = raw.trim();
+        if line.is_empty() || line.starts_with('#') {
+            continue;
+        }
+        let fields: Vec<&str> = line.split(',').map(str::trim).collect();
+        if !saw_header {
+            if fields != header {
+                return Err(CliError::Data(format!(
+                    "{file}:{line_no}: expected the header '{}', found '{line}'",
+                    header.join(",")
+                )));
+            }
+            saw_header = true;
+            continue;
+        }
+        if fields.len() != header.len() {
+            return Err(CliError::Data(format!(
+                "{file}:{line_no}: expected {} fields, found {}",
+                header.len(),
+                fields.len()
+            )));
+        }
+        let mut cells = Vec::with_capacity(fields.len());
+        for (field, name) in fields.iter().zip(header) {
+            cells.push(parse_cell(field, name, file, line_no, allow_missing)?);
+        }
+        rows.push(CsvRow {
+            line: line_no,
+            cells,
+        });
+    }
+    if !saw_header {
+        return Err(CliError::Data(format!(
+            "{file}: no header line '{}'",
+            header.join(",")
+        )));
+    }
+    Ok(rows)
+}
+
+fn parse_cell(
+    field: &str,
+    name: &str,
+    file: &str,
+    line_no: usize,
+    allow_missing: bool,
+) -> Result<Option<f64>, CliError> {
+    let missing = field.is_empty() || field.eq_ignore_ascii_case("nan");
+    if missing {
+        return if allow_missing {
+            Ok(None)
+        } else {
+            Err(CliError::Data(format!(
+                "{file}:{line_no}: column '{name}' must be a finite number, found '{field}'"
+            )))
+        };
+    }
+    match field.parse::<f64>() {
+        Ok(v) if v.is_finite() => Ok(Some(v)),
+        _ => Err(CliError::Data(format!(
+            "{file}:{line_no}: column '{name}' must be a finite number, found '{field}'"
+        ))),
+    }
+}
+
+/// Prints a JSON value as one line on stdout.
+pub fn print_json(value: &serde_json::Value) {
+    println!("{value}");
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use proptest::prelude::*;
+
+    const H: &[&str] = &["x", "y", "z"];
+
+    #[test]
+    fn reads_rows_and_skips_comments() {
+        let rows = parse_csv("# c\nx,y,z\n1,2,3\n\n# x\n4, 5 ,6\n", "f", H, false).unwrap();
+        assert_eq!(rows.len(), 2);
+        assert_eq!(rows[1].line, 6);
+        assert_eq!(rows[1].cells, vec![Some(4.0), Some(5.0), Some(6.0)]);
+    }
+
+    #[test]
+    fn names_line_and_column() {
+        let e = parse_csv("x,y,z\n1,2,abc\n", "f.csv", H, false).unwrap_err();
+        assert_eq!(e.to_string(), "f.csv:2: column 'z' must be a finite number, found 'abc'");
+        assert_eq!(e.exit_code(), EXIT_DATA);
+        let e = parse_csv("x,y\n", "f.csv", H, false).unwrap_err();
+        assert!(e.to_string().contains("expected the header"));
+        let e = parse_csv("x,y,z\n1,2\n", "f.csv", H, false).unwrap_err();
+        assert!(e.to_string().contains("f.csv:2: expected 3 fields"));
+        let e = parse_csv("x,y,z\n1,2,inf\n", "f.csv", H, false).unwrap_err();
+        assert!(e.to_string().contains("column 'z'"));
+    }
+
+    #[test]
+    fn missing_cells_only_where_allowed() {
+        assert!(parse_csv("x,y,z\n1,,nan\n", "f", H, false).is_err());
+        let rows = parse_csv("x,y,z\n1,,nan\n", "f", H, true).unwrap();
+        assert_eq!(rows[0].cells, vec![Some(1.0), None, None]);
+    }
+
+    proptest! {
+        #[test]
+        fn never_panics(text in "\\PC{0,200}") {
+            let _ = parse_csv(&text, "f", H, true);
+        }
+    }
+}

@@ -1,0 +1,1 @@
+//! Four-point Monte Carlo study (filled by the evaluation work).

@@ -1,0 +1,1 @@
+//! SVG plots (filled by the evaluation work).

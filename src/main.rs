@@ -1,0 +1,116 @@
+//! The `cellcal` binary: argument parsing and exit codes only; everything else is in
+//! the library.
+
+use cellcal::cli::{
+    check_config, evaluate, probe, rapid, run, simulate, solve, CliError, EXIT_USAGE,
+};
+use clap::{Parser, Subcommand};
+use std::process::ExitCode;
+
+/// Headless calibration daemon for ABB robot cells.
+#[derive(Debug, Parser)]
+#[command(name = "cellcal", version, about, propagate_version = true)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Debug, Subcommand)]
+enum Command {
+    /// Run the daemon (the systemd service).
+    Run(run::RunArgs),
+    /// Run the virtual cell: the real daemon against a simulated robot and sensors.
+    Simulate(simulate::SimulateArgs),
+    /// Solve recorded data offline.
+    #[command(subcommand)]
+    Solve(solve::SolveCommand),
+    /// Plan poses for a procedure.
+    #[command(subcommand)]
+    Plan(solve::PlanCommand),
+    /// Reproduce and extend the report's evaluation (chapter V).
+    #[command(subcommand)]
+    Evaluate(EvaluateCommand),
+    /// Validate a configuration file.
+    CheckConfig(check_config::CheckConfigArgs),
+    /// Talk to a sensor directly, to confirm wiring and framing.
+    #[command(subcommand)]
+    Probe(ProbeCommand),
+    /// RAPID module tools.
+    #[command(subcommand)]
+    Rapid(RapidCommand),
+}
+
+#[derive(Debug, Subcommand)]
+enum EvaluateCommand {
+    /// The four-point Monte Carlo study of 5.1.4.
+    FourPoint(evaluate::EvalFourPointArgs),
+    /// A virtual-cell procedure over many seeds, speeds and with/without compensation.
+    #[command(name = "cell")]
+    Cell(evaluate::EvalCellArgs),
+}
+
+#[derive(Debug, Subcommand)]
+enum ProbeCommand {
+    /// Poll the OPTEX laser and print each reading as JSON.
+    Laser(probe::ProbeLaserArgs),
+    /// Print live beam edges.
+    Beams(probe::ProbeBeamsArgs),
+}
+
+#[derive(Debug, Subcommand)]
+enum RapidCommand {
+    /// Write the RAPID modules from the procedure definitions.
+    Generate(rapid::RapidGenerateArgs),
+}
+
+fn dispatch(command: &Command) -> Result<(), CliError> {
+    match command {
+        Command::Run(a) => run::run(a),
+        Command::Simulate(a) => simulate::run(a),
+        Command::Solve(c) => solve::run_solve(c),
+        Command::Plan(c) => solve::run_plan(c),
+        Command::Evaluate(EvaluateCommand::FourPoint(a)) => evaluate::run(a),
+        Command::Evaluate(EvaluateCommand::Cell(a)) => evaluate::run_eval_cell(a),
+        Command::CheckConfig(a) => check_config::run(a),
+        Command::Probe(ProbeCommand::Laser(a)) => probe::run(a),
+        Command::Probe(ProbeCommand::Beams(a)) => probe::run_probe_beams(a),
+        Command::Rapid(RapidCommand::Generate(a)) => rapid::run(a),
+    }
+}
+
+fn main() -> ExitCode {
+    let cli = match Cli::try_parse() {
+        Ok(cli) => cli,
+        Err(e) => {
+            let code = if e.use_stderr() { EXIT_USAGE } else { 0 };
+            let _ = e.print();
+            return ExitCode::from(code);
+        }
+    };
+    match dispatch(&cli.command) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("cellcal: {e}");
+            ExitCode::from(e.exit_code())
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use cellcal::cli;
+    use clap::CommandFactory;
+
+    #[test]
+    fn cli_definition_is_consistent() {
+        Cli::command().debug_assert();
+    }
+
+    #[test]
+    fn exit_codes_follow_sysexits() {
+        assert_eq!(cli::EXIT_USAGE, 64);
+        assert_eq!(cli::EXIT_DATA, 65);
+        assert_eq!(cli::EXIT_CONFIG, 78);
+    }
+}

@@ -1,0 +1,1 @@
+//! Line framing codec (filled by the daemon work).

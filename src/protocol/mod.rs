@@ -1,0 +1,14 @@
+//! The controller line protocol (docs/protocol.md): framing, requests and replies.
+//!
+//! [`codec`] frames bytes into lines of at most [`MAX_LINE`] bytes; [`request`] parses a
+//! line into a typed request; [`reply`] formats `OK …` / `ERR <code> <reason>` lines.
+//! Pure: the codec is a `tokio_util` `Decoder`/`Encoder` over byte buffers and never
+//! touches a socket itself.
+pub mod codec;
+pub mod reply;
+pub mod request;
+
+/// The longest message in either direction, terminator included (RAPID strings hold 80).
+pub const MAX_LINE: usize = 80;
+/// The protocol version spoken in the handshake.
+pub const PROTOCOL_VERSION: u32 = 1;

@@ -1,0 +1,1 @@
+//! Reply formatting (filled by the procedures work).

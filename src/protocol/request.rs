@@ -1,0 +1,1 @@
+//! Request parsing (filled by the procedures work).

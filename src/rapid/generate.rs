@@ -1,0 +1,1 @@
+//! The RAPID module generator (filled by the virtual-cell work).

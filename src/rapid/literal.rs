@@ -1,0 +1,1 @@
+//! Parsing and formatting of RAPID literals (filled by the core work).

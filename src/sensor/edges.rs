@@ -1,0 +1,1 @@
+//! Beam edge filtering: polarity, debounce, gap detection (filled by the sensors work).

@@ -1,0 +1,1 @@
+//! OPTEX binary frame codec (filled by the sensors work).

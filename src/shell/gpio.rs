@@ -1,0 +1,1 @@
+//! Keyence beams over gpio-cdev, and the EdgeSource trait (filled by the sensors work).

@@ -1,0 +1,1 @@
+//! Controller link: TCP server/client roles (filled by the daemon work).

@@ -1,0 +1,1 @@
+//! OPTEX laser over tokio-serial (filled by the sensors work).

@@ -1,0 +1,1 @@
+//! Atomic result storage and history (filled by the daemon work).

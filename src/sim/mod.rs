@@ -1,0 +1,1 @@
+//! The virtual cell (filled by the virtual-cell work).

@@ -1,0 +1,1 @@
+//! Solver stub (blisk), filled by the core work.

@@ -1,0 +1,1 @@
+//! Solver stub (circle), filled by the core work.

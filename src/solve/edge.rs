@@ -1,0 +1,1 @@
+//! Solver stub (edge), filled by the core work.

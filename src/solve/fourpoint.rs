@@ -1,0 +1,1 @@
+//! Solver stub (fourpoint), filled by the core work.

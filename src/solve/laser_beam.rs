@@ -1,0 +1,1 @@
+//! Solver stub (laser_beam), filled by the core work.

@@ -1,0 +1,1 @@
+//! Solver stub (lines), filled by the core work.

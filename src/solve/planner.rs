@@ -1,0 +1,1 @@
+//! Solver stub (planner), filled by the core work.

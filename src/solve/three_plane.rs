@@ -1,0 +1,1 @@
+//! Solver stub (three_plane), filled by the core work.

@@ -1,0 +1,1 @@
+//! Solver stub (ushape), filled by the core work.
