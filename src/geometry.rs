@@ -33,7 +33,9 @@ pub enum GeometryError {
         what: &'static str,
     },
     /// The quaternion's norm is off by more than [`QUAT_NORM_TOLERANCE`].
-    #[error("quaternion is not normalised: |q| = {norm:.6} (must be 1 within {QUAT_NORM_TOLERANCE})")]
+    #[error(
+        "quaternion is not normalised: |q| = {norm:.6} (must be 1 within {QUAT_NORM_TOLERANCE})"
+    )]
     NotUnit {
         /// The norm found.
         norm: f64,
@@ -286,7 +288,10 @@ mod tests {
 
     #[test]
     fn canonical_sign_makes_w_positive() {
-        assert_eq!(canonical_abb([-0.5, 0.5, -0.5, 0.5]), [0.5, -0.5, 0.5, -0.5]);
+        assert_eq!(
+            canonical_abb([-0.5, 0.5, -0.5, 0.5]),
+            [0.5, -0.5, 0.5, -0.5]
+        );
         assert_eq!(canonical_abb([0.0, -1.0, 0.0, 0.0]), [0.0, 1.0, 0.0, 0.0]);
         assert_eq!(canonical_abb([0.0, 0.0, 1.0, 0.0]), [0.0, 0.0, 1.0, 0.0]);
     }
@@ -328,7 +333,10 @@ mod tests {
     fn euler_matches_rapid_orientzyx_example() {
         // OrientZYX(90, 0, 0) is [0.707107, 0, 0, 0.707107].
         let q = abb_from_rot(&rot_from_euler_zyx_deg(90.0, 0.0, 0.0));
-        assert!((q[0] - 0.707107).abs() < 1e-6 && (q[3] - 0.707107).abs() < 1e-6);
+        assert!(
+            (q[0] - std::f64::consts::FRAC_1_SQRT_2).abs() < 1e-12
+                && (q[3] - std::f64::consts::FRAC_1_SQRT_2).abs() < 1e-12
+        );
     }
 
     #[test]

@@ -2,7 +2,7 @@
 //! the library.
 
 use cellcal::cli::{
-    check_config, evaluate, probe, rapid, run, simulate, solve, CliError, EXIT_USAGE,
+    check_config, evaluate, evaluate_cell, probe, rapid, run, simulate, solve, CliError, EXIT_USAGE,
 };
 use clap::{Parser, Subcommand};
 use std::process::ExitCode;
@@ -44,9 +44,16 @@ enum Command {
 enum EvaluateCommand {
     /// The four-point Monte Carlo study of 5.1.4.
     FourPoint(evaluate::EvalFourPointArgs),
-    /// A virtual-cell procedure over many seeds, speeds and with/without compensation.
-    #[command(name = "cell")]
-    Cell(evaluate::EvalCellArgs),
+    /// The laser-tool procedure in the virtual cell over seeds and speeds.
+    LaserTool(evaluate_cell::EvalCellArgs),
+    /// The three-plane procedure in the virtual cell over seeds.
+    ThreePlane(evaluate_cell::EvalCellArgs),
+    /// The blisk procedure in the virtual cell over seeds and speeds.
+    Blisk(evaluate_cell::EvalCellArgs),
+    /// The U-tool procedure in the virtual cell over seeds and speeds.
+    UshapeTool(evaluate_cell::EvalCellArgs),
+    /// The coaxial-object procedure in the virtual cell over seeds and speeds.
+    UshapeObject(evaluate_cell::EvalCellArgs),
 }
 
 #[derive(Debug, Subcommand)]
@@ -69,12 +76,22 @@ fn dispatch(command: &Command) -> Result<(), CliError> {
         Command::Simulate(a) => simulate::run(a),
         Command::Solve(c) => solve::run_solve(c),
         Command::Plan(c) => solve::run_plan(c),
-        Command::Evaluate(EvaluateCommand::FourPoint(a)) => evaluate::run(a),
-        Command::Evaluate(EvaluateCommand::Cell(a)) => evaluate::run_eval_cell(a),
+        Command::Evaluate(e) => run_evaluate(e),
         Command::CheckConfig(a) => check_config::run(a),
         Command::Probe(ProbeCommand::Laser(a)) => probe::run(a),
         Command::Probe(ProbeCommand::Beams(a)) => probe::run_probe_beams(a),
         Command::Rapid(RapidCommand::Generate(a)) => rapid::run(a),
+    }
+}
+
+fn run_evaluate(command: &EvaluateCommand) -> Result<(), CliError> {
+    match command {
+        EvaluateCommand::FourPoint(a) => evaluate::run(a),
+        EvaluateCommand::LaserTool(a) => evaluate_cell::run("laser-tool", a),
+        EvaluateCommand::ThreePlane(a) => evaluate_cell::run("three-plane", a),
+        EvaluateCommand::Blisk(a) => evaluate_cell::run("blisk", a),
+        EvaluateCommand::UshapeTool(a) => evaluate_cell::run("ushape-tool", a),
+        EvaluateCommand::UshapeObject(a) => evaluate_cell::run("ushape-object", a),
     }
 }
 

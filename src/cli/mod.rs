@@ -3,6 +3,7 @@
 //! 74 I/O, 78 bad config).
 pub mod check_config;
 pub mod evaluate;
+pub mod evaluate_cell;
 pub mod plan;
 pub mod probe;
 pub mod rapid;
@@ -89,7 +90,11 @@ impl CsvRow {
 /// Reads a CSV file whose first non-comment line must be exactly `header`. Lines
 /// starting with `#` and blank lines are skipped. Every cell must be a finite number,
 /// or — only where `allow_missing` — empty or `nan`.
-pub fn read_csv(path: &Path, header: &[&str], allow_missing: bool) -> Result<Vec<CsvRow>, CliError> {
+pub fn read_csv(
+    path: &Path,
+    header: &[&str],
+    allow_missing: bool,
+) -> Result<Vec<CsvRow>, CliError> {
     let text = std::fs::read_to_string(path).map_err(|source| CliError::Io {
         path: path.display().to_string(),
         source,
@@ -196,7 +201,10 @@ mod tests {
     #[test]
     fn names_line_and_column() {
         let e = parse_csv("x,y,z\n1,2,abc\n", "f.csv", H, false).unwrap_err();
-        assert_eq!(e.to_string(), "f.csv:2: column 'z' must be a finite number, found 'abc'");
+        assert_eq!(
+            e.to_string(),
+            "f.csv:2: column 'z' must be a finite number, found 'abc'"
+        );
         assert_eq!(e.exit_code(), EXIT_DATA);
         let e = parse_csv("x,y\n", "f.csv", H, false).unwrap_err();
         assert!(e.to_string().contains("expected the header"));

@@ -21,4 +21,3 @@ pub fn run_probe_beams(args: &ProbeBeamsArgs) -> Result<(), CliError> {
     let _ = args;
     Err(CliError::Runtime("not implemented yet".into()))
 }
-

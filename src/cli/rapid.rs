@@ -11,4 +11,3 @@ pub fn run(args: &RapidGenerateArgs) -> Result<(), CliError> {
     let _ = args;
     Err(CliError::Runtime("not implemented yet".into()))
 }
-

@@ -11,4 +11,3 @@ pub fn run(args: &RunArgs) -> Result<(), CliError> {
     let _ = args;
     Err(CliError::Runtime("not implemented yet".into()))
 }
-

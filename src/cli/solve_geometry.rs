@@ -61,4 +61,3 @@ pub fn run_beams(args: &BeamsArgs) -> Result<(), CliError> {
     let _ = args;
     Err(CliError::Runtime("not implemented yet".into()))
 }
-

@@ -13,6 +13,8 @@ pub struct ProcedureConfig {
 
 impl Default for ProcedureConfig {
     fn default() -> Self {
-        Self { step_timeout_s: 30.0 }
+        Self {
+            step_timeout_s: 30.0,
+        }
     }
 }

@@ -1,0 +1,1 @@
+//! Virtual-cell physics stub (beams), filled by the simulation-physics work.

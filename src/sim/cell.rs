@@ -1,0 +1,1 @@
+//! Virtual-cell orchestration stub (cell), filled by the virtual-cell work.

@@ -1,0 +1,1 @@
+//! Virtual-cell orchestration stub (controller), filled by the virtual-cell work.

@@ -1,0 +1,1 @@
+//! Virtual-cell physics stub (laser), filled by the simulation-physics work.

@@ -1,0 +1,1 @@
+//! Virtual-cell physics stub (robot), filled by the simulation-physics work.

@@ -1,0 +1,1 @@
+//! Virtual-cell physics stub (scene), filled by the simulation-physics work.

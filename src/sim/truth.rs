@@ -1,0 +1,1 @@
+//! Virtual-cell physics stub (truth), filled by the simulation-physics work.
