@@ -1,13 +1,99 @@
-//! `cellcal rapid generate`.
+//! `cellcal rapid generate [--out DIR] [--check] [--nominal FILE]`: writes the RAPID
+//! modules from the procedure sequences (or, with `--check`, fails when a file in DIR
+//! differs from what the generator writes).
 
 use super::CliError;
+use crate::rapid::generate::{generate_all, GeneratedModule};
+use crate::sequence::SequenceNominal;
+use std::path::{Path, PathBuf};
 
-/// Arguments (stub).
+/// Arguments of `cellcal rapid generate`.
 #[derive(Debug, clap::Args)]
-pub struct RapidGenerateArgs {}
+pub struct RapidGenerateArgs {
+    /// Folder to write the modules into.
+    #[arg(long, default_value = "rapid")]
+    pub out: PathBuf,
+    /// Do not write; exit 65 if a module in the folder differs from the generator's.
+    #[arg(long)]
+    pub check: bool,
+    /// Nominal data (TOML, the fields of `SequenceNominal`); default: the virtual
+    /// cell's nominal data of seed 1.
+    #[arg(long)]
+    pub nominal: Option<PathBuf>,
+}
 
-/// Runs the command (stub).
+/// Runs the command.
 pub fn run(args: &RapidGenerateArgs) -> Result<(), CliError> {
-    let _ = args;
-    Err(CliError::Runtime("not implemented yet".into()))
+    let (nominal, source) = load_nominal(args.nominal.as_deref())?;
+    let modules = generate_all(&nominal, &source).map_err(|e| CliError::Data(e.to_string()))?;
+    if args.check {
+        check(&args.out, &modules)
+    } else {
+        write(&args.out, &modules)
+    }
+}
+
+/// The nominal data and a description of where it came from.
+pub fn load_nominal(path: Option<&Path>) -> Result<(SequenceNominal, String), CliError> {
+    match path {
+        None => Ok(default_nominal()),
+        Some(p) => {
+            let text = std::fs::read_to_string(p).map_err(|source| CliError::Io {
+                path: p.display().to_string(),
+                source,
+            })?;
+            let nominal: SequenceNominal = toml::from_str(&text)
+                .map_err(|e| CliError::Config(format!("{}: {e}", p.display())))?;
+            let name = p
+                .file_name()
+                .map(|n| n.to_string_lossy().into_owned())
+                .unwrap_or_default();
+            Ok((nominal, format!("file {name}")))
+        }
+    }
+}
+
+/// The nominal data the committed modules are generated from.
+pub fn default_nominal() -> (SequenceNominal, String) {
+    (
+        crate::sim::cell::default_sequence_nominal(),
+        crate::sim::cell::DEFAULT_NOMINAL_SOURCE.to_string(),
+    )
+}
+
+fn write(out: &Path, modules: &[GeneratedModule]) -> Result<(), CliError> {
+    std::fs::create_dir_all(out).map_err(|source| CliError::Io {
+        path: out.display().to_string(),
+        source,
+    })?;
+    for m in modules {
+        let path = out.join(&m.file_name);
+        std::fs::write(&path, &m.text).map_err(|source| CliError::Io {
+            path: path.display().to_string(),
+            source,
+        })?;
+        println!("wrote {}", path.display());
+    }
+    Ok(())
+}
+
+fn check(out: &Path, modules: &[GeneratedModule]) -> Result<(), CliError> {
+    let mut stale = Vec::new();
+    for m in modules {
+        let path = out.join(&m.file_name);
+        match std::fs::read_to_string(&path) {
+            Ok(text) if text == m.text => {}
+            Ok(_) => stale.push(format!("{} differs", path.display())),
+            Err(e) => stale.push(format!("{}: {e}", path.display())),
+        }
+    }
+    if stale.is_empty() {
+        println!("{} modules up to date in {}", modules.len(), out.display());
+        Ok(())
+    } else {
+        Err(CliError::Data(format!(
+            "RAPID modules out of date (run `cellcal rapid generate`): {}",
+            stale.join("; ")
+        )))
+    }
 }

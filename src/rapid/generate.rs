@@ -1,1 +1,581 @@
-//! The RAPID module generator (filled by the virtual-cell work).
+//! The RAPID module generator (4.3.2.4): writes one module per procedure from its
+//! sequence ([`crate::sequence`]), plus the communication module `CellcalComm` that all
+//! of them call. The virtual controller executes the same sequences, so what runs in the
+//! virtual cell is what the modules do on an IRC5.
+//!
+//! Pure text out: the CLI (`cellcal rapid generate`) writes the files. The output follows
+//! rapidchecker's rules: uppercase keywords, 2-space indentation, no trailing space, a
+//! final newline.
+
+use crate::sequence::{
+    self, Apply, Expect, Instr, Place, RotSrc, Sequence, SequenceError, SequenceNominal, Store,
+    TargetDef, TransSrc,
+};
+use std::fmt::Write as _;
+
+/// Why modules could not be generated.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum GenerateError {
+    /// The sequence could not be built from the nominal data.
+    #[error("{0}")]
+    Sequence(#[from] SequenceError),
+    /// A value that must be written as a RAPID number is not finite; `what` names it.
+    #[error("{module}: {what} is not a finite number")]
+    NotFinite {
+        /// The module being written.
+        module: String,
+        /// The value (target or instruction).
+        what: String,
+    },
+}
+
+/// One generated file.
+#[derive(Debug, Clone, PartialEq)]
+pub struct GeneratedModule {
+    /// File name (`CellcalComm.mod`, `CcLaserTool.mod`, …).
+    pub file_name: String,
+    /// The module text.
+    pub text: String,
+}
+
+/// The file name of the communication module.
+pub const COMM_MODULE_FILE: &str = "CellcalComm.mod";
+
+/// All modules: the communication module, then one per procedure. `source` says where the
+/// nominal data came from (written into each module's header).
+pub fn generate_all(
+    nominal: &SequenceNominal,
+    source: &str,
+) -> Result<Vec<GeneratedModule>, GenerateError> {
+    let mut out = vec![comm_module()];
+    for seq in sequence::build_all(nominal)? {
+        out.push(procedure_module(&seq, source)?);
+    }
+    Ok(out)
+}
+
+/// A RAPID number: up to `dec` decimals, trailing zeros trimmed.
+fn num(v: f64, dec: usize) -> String {
+    let s = format!("{v:.dec$}");
+    let s = if s.contains('.') {
+        s.trim_end_matches('0').trim_end_matches('.').to_string()
+    } else {
+        s
+    };
+    if s == "-0" {
+        "0".into()
+    } else {
+        s
+    }
+}
+
+fn finite(module: &str, what: &str, vals: &[f64]) -> Result<(), GenerateError> {
+    if vals.iter().all(|v| v.is_finite()) {
+        Ok(())
+    } else {
+        Err(GenerateError::NotFinite {
+            module: module.into(),
+            what: what.into(),
+        })
+    }
+}
+
+fn speed_name(v: f64) -> String {
+    format!("vCc{}", num(v, 0))
+}
+
+fn place(p: &Place) -> String {
+    if p.offset.iter().all(|c| *c == 0.0) {
+        p.target.clone()
+    } else {
+        format!(
+            "Offs({},{},{},{})",
+            p.target,
+            num(p.offset[0], 3),
+            num(p.offset[1], 3),
+            num(p.offset[2], 3)
+        )
+    }
+}
+
+fn offset_place(p: &Place, d: [f64; 3]) -> Place {
+    Place::offs(
+        &p.target,
+        [p.offset[0] + d[0], p.offset[1] + d[1], p.offset[2] + d[2]],
+    )
+}
+
+/// A `pos` literal.
+fn pos_lit(v: [f64; 3]) -> String {
+    format!("[{},{},{}]", num(v[0], 3), num(v[1], 3), num(v[2], 3))
+}
+
+/// An `orient` literal.
+fn orient_lit(q: [f64; 4]) -> String {
+    format!(
+        "[{},{},{},{}]",
+        num(q[0], 6),
+        num(q[1], 6),
+        num(q[2], 6),
+        num(q[3], 6)
+    )
+}
+
+struct Writer {
+    text: String,
+    indent: usize,
+}
+
+impl Writer {
+    fn line(&mut self, s: &str) {
+        for _ in 0..self.indent {
+            self.text.push_str("  ");
+        }
+        self.text.push_str(s);
+        self.text.push('\n');
+    }
+
+    fn blank(&mut self) {
+        self.text.push('\n');
+    }
+
+    fn open(&mut self, s: &str) {
+        self.line(s);
+        self.indent += 1;
+    }
+
+    fn close(&mut self, s: &str) {
+        self.indent = self.indent.saturating_sub(1);
+        self.line(s);
+    }
+}
+
+/// A RAPID string literal (the sequence guarantees printable ASCII without quotes).
+fn quoted(s: &str) -> String {
+    format!("\"{s}\"")
+}
+
+/// The request procedure call for an expectation.
+fn request_call(line: &str, expect: &Expect, store: &Option<Store>) -> String {
+    match store {
+        Some(Store::Pos(var)) => format!("CcRequestPos {}, {var};", quoted(line)),
+        Some(Store::Orient(var)) => format!("CcRequestOrient {}, {var};", quoted(line)),
+        None => format!("CcRequest {}, {};", quoted(line), quoted(&expect.prefix())),
+    }
+}
+
+/// The module of one procedure.
+pub fn procedure_module(seq: &Sequence, source: &str) -> Result<GeneratedModule, GenerateError> {
+    let module = seq.procedure.module_name();
+    let mut w = Writer {
+        text: String::new(),
+        indent: 0,
+    };
+    w.open(&format!("MODULE {module}"));
+    w.line(&format!(
+        "! cellcal {}: generated by cellcal rapid generate from src/sequence.",
+        seq.procedure.as_str()
+    ));
+    w.line(&format!(
+        "! Nominal data: {source}. Do not edit; regenerate."
+    ));
+    w.line("! Needs CellcalComm.mod. Run: CcRun from the main routine.");
+    w.line("! A result is written only after FINISH answered OK DONE (quality met).");
+    match result_data(seq) {
+        (name, true) => w.line(&format!(
+            "PERS tooldata {name} := [TRUE,[[0,0,0],[1,0,0,0]],[1,[0,0,1],[1,0,0,0],0,0,0]];"
+        )),
+        (name, false) => w.line(&format!(
+            "PERS wobjdata {name} := [FALSE,TRUE,\"\",[[0,0,0],[1,0,0,0]],[[0,0,0],[1,0,0,0]]];"
+        )),
+    }
+    for v in seq.speeds() {
+        finite(module, "speed", &[v])?;
+        w.line(&format!(
+            "CONST speeddata {} := [{},500,5000,1000];",
+            speed_name(v),
+            num(v, 0)
+        ));
+    }
+    for (name, def) in &seq.targets {
+        match def {
+            TargetDef::Const { trans, rot } => {
+                finite(module, name, trans)?;
+                finite(module, name, rot)?;
+                w.line(&format!(
+                    "CONST robtarget {name} := [{},{},[0,0,0,0],[9E9,9E9,9E9,9E9,9E9,9E9]];",
+                    pos_lit(*trans),
+                    orient_lit(*rot)
+                ));
+            }
+            TargetDef::Var => w.line(&format!("VAR robtarget {name};")),
+        }
+    }
+    for (var, is_pos) in seq.reply_vars() {
+        let ty = if is_pos { "pos" } else { "orient" };
+        w.line(&format!("VAR {ty} {var};"));
+    }
+    w.blank();
+    w.open("PROC CcRun()");
+    w.line("ConfL \\Off;");
+    w.line("CcOpen;");
+    for instr in &seq.instrs {
+        write_instr(&mut w, module, instr)?;
+    }
+    w.line("CcClose;");
+    w.close("ENDPROC");
+    w.close("ENDMODULE");
+    Ok(GeneratedModule {
+        file_name: format!("{module}.mod"),
+        text: w.text,
+    })
+}
+
+/// The RAPID data a procedure writes: (name, is tooldata).
+fn result_data(seq: &Sequence) -> (String, bool) {
+    seq.instrs
+        .iter()
+        .find_map(|i| match i {
+            Instr::Finish {
+                apply: Apply::Tool { name, .. },
+            } => Some((name.clone(), true)),
+            Instr::Finish {
+                apply: Apply::Wobj { name, .. },
+            } => Some((name.clone(), false)),
+            _ => None,
+        })
+        .unwrap_or_else(|| ("tCcResult".into(), true))
+}
+
+fn write_instr(w: &mut Writer, module: &str, instr: &Instr) -> Result<(), GenerateError> {
+    match instr {
+        Instr::Say(text) => w.line(&format!("TPWrite {};", quoted(text))),
+        Instr::Request {
+            line,
+            expect,
+            store,
+        } => w.line(&request_call(line, expect, store)),
+        Instr::Set { target, trans, rot } => {
+            match rot {
+                RotSrc::Target(t) => w.line(&format!("{target} := {t};")),
+                RotSrc::Orient(o) => {
+                    w.line(&format!("{target} := CRobT(\\Tool:=tool0 \\WObj:=wobj0);"));
+                    w.line(&format!("{target}.rot := {o};"));
+                }
+            }
+            match trans {
+                TransSrc::Target(t) => w.line(&format!("{target}.trans := {t}.trans;")),
+                TransSrc::Pos(p) => w.line(&format!("{target}.trans := {p};")),
+            }
+        }
+        Instr::MoveL { to, speed_mm_s } => {
+            finite(module, "MoveL offset", &to.offset)?;
+            w.line(&format!(
+                "MoveL {}, {}, fine, tool0 \\WObj:=wobj0;",
+                place(to),
+                speed_name(*speed_mm_s)
+            ));
+        }
+        Instr::Circle {
+            centre,
+            start,
+            normal,
+            speed_mm_s,
+        } => {
+            finite(module, "circle", start)?;
+            finite(module, "circle", normal)?;
+            let s = nalgebra::Vector3::from(*start);
+            let n = nalgebra::Vector3::from(*normal).normalize();
+            let q = n.cross(&s);
+            let at = |v: nalgebra::Vector3<f64>| place(&offset_place(centre, [v.x, v.y, v.z]));
+            let v = speed_name(*speed_mm_s);
+            w.line(&format!(
+                "MoveC {}, {}, {v}, z1, tool0 \\WObj:=wobj0;",
+                at(q),
+                at(-s)
+            ));
+            w.line(&format!(
+                "MoveC {}, {}, {v}, fine, tool0 \\WObj:=wobj0;",
+                at(-q),
+                at(s)
+            ));
+        }
+        Instr::Wait { seconds } => {
+            finite(module, "WaitTime", &[*seconds])?;
+            w.line(&format!("WaitTime {};", num(*seconds, 3)));
+        }
+        Instr::Report(true) => w.line("CcReportOn;"),
+        Instr::Report(false) => w.line("CcReportOff;"),
+        Instr::Finish { apply } => {
+            let (name, field) = match apply {
+                Apply::Tool { name, .. } => (name, "tframe"),
+                Apply::Wobj { name, .. } => (name, "uframe"),
+            };
+            let [(tk, _), (rk, _)] = apply.keys();
+            w.open("IF CcFinish() THEN");
+            w.line(&format!("CcRequestPos \"GET {tk}\", ccPos;"));
+            w.line(&format!("CcRequestOrient \"GET {rk}\", ccOrient;"));
+            w.line(&format!("{name}.{field}.trans := ccPos;"));
+            w.line(&format!("{name}.{field}.rot := ccOrient;"));
+            w.line("CcRequest \"GET quality\", \"OK\";");
+            w.line("TPWrite ccReply;");
+            w.line(&format!("TPWrite \"{name} updated\";"));
+            w.close("ENDIF");
+        }
+    }
+    Ok(())
+}
+
+/// The communication module shared by every procedure module (4.2.3.1, protocol v1).
+pub fn comm_module() -> GeneratedModule {
+    let mut text = String::new();
+    let _ = write!(text, "{}", COMM_TEXT);
+    GeneratedModule {
+        file_name: COMM_MODULE_FILE.into(),
+        text,
+    }
+}
+
+const COMM_TEXT: &str = r#"MODULE CellcalComm
+  ! cellcal line protocol v1 (docs/protocol.md): one request, one reply, each within
+  ! 80 characters with its newline; every reply checked for OK or ERR.
+  ! Roles (docs/rapid.md): ccServerRole TRUE, the controller listens on ccPort and
+  ! cellcal connects (the report's laser-tool set-up); FALSE, the controller connects
+  ! to cellcal at ccDaemonAddress:ccPort (its U-tool set-up). ERR_SOCK_CLOSED and
+  ! ERR_SOCK_TIMEOUT are handled by reconnecting, as 4.2.3.1 does.
+  ! Pose reports: the I/O interrupt on ccTickSignal (a 50 Hz pulse) sends the flange
+  ! pose with the controller's clock in ms, modulo 10000000.
+  PERS bool ccServerRole := FALSE;
+  PERS string ccOwnAddress := "192.168.125.1";
+  PERS string ccDaemonAddress := "192.168.125.4";
+  PERS num ccPort := 1025;
+  PERS num ccTimeout := 10;
+  PERS num ccMaxRetries := 5;
+  PERS string ccTickSignal := "diCcTick";
+  VAR socketdev ccListen;
+  VAR socketdev ccSock;
+  VAR signaldi ccTick;
+  VAR intnum ccPoseInt;
+  VAR clock ccClock;
+  VAR string ccReply := "";
+  VAR string ccLine := "";
+  VAR bool ccReporting := FALSE;
+  VAR num ccRetries := 0;
+  VAR pos ccPos;
+  VAR orient ccOrient;
+
+  PROC CcOpen()
+    CcConnect;
+    ClkReset ccClock;
+    ClkStart ccClock;
+    AliasIO ccTickSignal, ccTick;
+    IDelete ccPoseInt;
+    CONNECT ccPoseInt WITH CcPoseTrap;
+    ISignalDI ccTick, 1, ccPoseInt;
+    ISleep ccPoseInt;
+    ccReporting := FALSE;
+    CcRequest "HELLO 1", "OK HELLO 1";
+  ENDPROC
+
+  PROC CcConnect()
+    SocketClose ccSock;
+    IF ccServerRole THEN
+      SocketClose ccListen;
+      SocketCreate ccListen;
+      SocketBind ccListen, ccOwnAddress, ccPort;
+      SocketListen ccListen;
+      SocketAccept ccListen, ccSock \Time:=WAIT_MAX;
+    ELSE
+      SocketCreate ccSock;
+      SocketConnect ccSock, ccDaemonAddress, ccPort \Time:=ccTimeout;
+    ENDIF
+    ccRetries := 0;
+  ERROR
+    IF ERRNO = ERR_SOCK_TIMEOUT OR ERRNO = ERR_SOCK_CLOSED THEN
+      ccRetries := ccRetries + 1;
+      IF ccRetries > ccMaxRetries THEN
+        TPWrite "cellcal: no connection, giving up";
+        RAISE;
+      ENDIF
+      TPWrite "cellcal: connecting again";
+      WaitTime 2;
+      SocketClose ccSock;
+      SocketCreate ccSock;
+      RETRY;
+    ENDIF
+  ENDPROC
+
+  PROC CcClose()
+    ISleep ccPoseInt;
+    ccReporting := FALSE;
+    CcExchange "BYE";
+    SocketClose ccSock;
+    IF ccServerRole SocketClose ccListen;
+  ENDPROC
+
+  PROC CcExchange(string line)
+    VAR string chunk;
+    VAR num nl;
+    IF ccReporting ISleep ccPoseInt;
+    SocketSend ccSock \Str:=line + "\0A";
+    ccReply := "";
+    nl := 0;
+    WHILE nl = 0 DO
+      SocketReceive ccSock \Str:=chunk \Time:=ccTimeout;
+      ccReply := ccReply + chunk;
+      nl := StrFind(ccReply, 1, "\0A");
+      IF nl > StrLen(ccReply) nl := 0;
+    ENDWHILE
+    ccReply := StrPart(ccReply, 1, nl - 1);
+    IF ccReporting IWatch ccPoseInt;
+  ERROR
+    IF ERRNO = ERR_SOCK_CLOSED OR ERRNO = ERR_SOCK_TIMEOUT THEN
+      TPWrite "cellcal: link lost, reconnecting";
+      CcConnect;
+      CcExchangeOnce "HELLO 1";
+      RETRY;
+    ENDIF
+  ENDPROC
+
+  PROC CcExchangeOnce(string line)
+    VAR string chunk;
+    SocketSend ccSock \Str:=line + "\0A";
+    SocketReceive ccSock \Str:=chunk \Time:=ccTimeout;
+  ENDPROC
+
+  FUNC bool CcStarts(string text, string prefix)
+    IF StrLen(text) < StrLen(prefix) RETURN FALSE;
+    RETURN StrPart(text, 1, StrLen(prefix)) = prefix;
+  ENDFUNC
+
+  PROC CcRequest(string line, string expect)
+    CcExchange line;
+    IF CcStarts(ccReply, "ERR") OR NOT CcStarts(ccReply, expect) THEN
+      TPWrite "cellcal refused: " + line;
+      TPWrite ccReply;
+      CcExchange "ABORT";
+      TPWrite "cellcal: run aborted, nothing applied";
+      EXIT;
+    ENDIF
+  ENDPROC
+
+  PROC CcRequestPos(string line, INOUT pos value)
+    CcRequest line, "OK [";
+    IF NOT StrToVal(StrPart(ccReply, 4, StrLen(ccReply) - 3), value) THEN
+      TPWrite "cellcal: not a pos: " + ccReply;
+      CcExchange "ABORT";
+      EXIT;
+    ENDIF
+  ENDPROC
+
+  PROC CcRequestOrient(string line, INOUT orient value)
+    CcRequest line, "OK [";
+    IF NOT StrToVal(StrPart(ccReply, 4, StrLen(ccReply) - 3), value) THEN
+      TPWrite "cellcal: not an orient: " + ccReply;
+      CcExchange "ABORT";
+      EXIT;
+    ENDIF
+  ENDPROC
+
+  FUNC bool CcFinish()
+    CcExchange "FINISH";
+    IF CcStarts(ccReply, "OK DONE") RETURN TRUE;
+    TPWrite "cellcal: result refused, not applied";
+    TPWrite ccReply;
+    RETURN FALSE;
+  ENDFUNC
+
+  PROC CcReportOn()
+    ccReporting := TRUE;
+    IWatch ccPoseInt;
+  ENDPROC
+
+  PROC CcReportOff()
+    ISleep ccPoseInt;
+    ccReporting := FALSE;
+  ENDPROC
+
+  PROC CcSendPose()
+    VAR robtarget p;
+    VAR num t;
+    VAR string chunk;
+    p := CRobT(\Tool:=tool0 \WObj:=wobj0);
+    t := Round(ClkRead(ccClock \HighRes) * 1000) MOD 10000000;
+    ccLine := "P " + NumToStr(t, 0) + " " + NumToStr(p.trans.x, 3) + " ";
+    ccLine := ccLine + NumToStr(p.trans.y, 3) + " " + NumToStr(p.trans.z, 3) + " ";
+    ccLine := ccLine + NumToStr(p.rot.q1, 6) + " " + NumToStr(p.rot.q2, 6) + " ";
+    ccLine := ccLine + NumToStr(p.rot.q3, 6) + " " + NumToStr(p.rot.q4, 6);
+    SocketSend ccSock \Str:=ccLine + "\0A";
+    SocketReceive ccSock \Str:=chunk \Time:=ccTimeout;
+  ERROR
+    IF ERRNO = ERR_SOCK_CLOSED OR ERRNO = ERR_SOCK_TIMEOUT THEN
+      RETURN;
+    ENDIF
+  ENDPROC
+
+  TRAP CcPoseTrap
+    CcSendPose;
+  ENDTRAP
+ENDMODULE
+"#;
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn every_module_is_generated_with_a_run_procedure() {
+        let mods = generate_all(&SequenceNominal::default(), "built-in default").expect("ok");
+        assert_eq!(mods.len(), 6);
+        assert_eq!(mods[0].file_name, COMM_MODULE_FILE);
+        for m in &mods[1..] {
+            assert!(m.text.contains("PROC CcRun()"), "{}", m.file_name);
+            assert!(m.text.contains("IF CcFinish() THEN"), "{}", m.file_name);
+            assert!(m.text.ends_with("ENDMODULE\n"));
+            for (i, l) in m.text.lines().enumerate() {
+                assert!(
+                    !l.ends_with(' '),
+                    "{}:{} trailing space",
+                    m.file_name,
+                    i + 1
+                );
+                let lead = l.len() - l.trim_start().len();
+                assert_eq!(lead % 2, 0, "{}:{} odd indent", m.file_name, i + 1);
+            }
+        }
+    }
+
+    #[test]
+    fn circle_is_two_movec_through_the_quarter_points() {
+        let mut seq = Sequence::new(sequence::Procedure::UshapeTool);
+        seq.push(Instr::Circle {
+            centre: Place::at("pC"),
+            start: [10.0, 0.0, 0.0],
+            normal: [0.0, 0.0, 1.0],
+            speed_mm_s: 300.0,
+        });
+        let mut w = Writer {
+            text: String::new(),
+            indent: 0,
+        };
+        write_instr(&mut w, "M", &seq.instrs[0]).expect("writes");
+        assert_eq!(
+            w.text,
+            "MoveC Offs(pC,0,10,0), Offs(pC,-10,0,0), vCc300, z1, tool0 \\WObj:=wobj0;\n\
+             MoveC Offs(pC,0,-10,0), Offs(pC,10,0,0), vCc300, fine, tool0 \\WObj:=wobj0;\n"
+        );
+    }
+
+    #[test]
+    fn non_finite_offsets_are_refused() {
+        let instr = Instr::MoveL {
+            to: Place::offs("p", [f64::NAN, 0.0, 0.0]),
+            speed_mm_s: 10.0,
+        };
+        let mut w = Writer {
+            text: String::new(),
+            indent: 0,
+        };
+        assert!(write_instr(&mut w, "M", &instr).is_err());
+    }
+}

@@ -1,3 +1,296 @@
-//! The robot-side sequence of each procedure, defined once: its moves, waits and
-//! messages. The virtual controller executes it and `cellcal rapid generate` writes it
-//! out as a RAPID module (filled by the virtual-cell work).
+//! The robot-side sequence of each procedure, defined once: its moves, waits, operator
+//! messages, and what each step sends to cellcal and expects back (with variables filled
+//! from replies, e.g. the next loop centred on the last crossing).
+//!
+//! Two consumers read the same definition: the virtual controller
+//! ([`crate::sim::controller`]) executes it against the simulated robot over the real
+//! socket, and `cellcal rapid generate` ([`crate::rapid::generate`]) writes it out as a
+//! RAPID module, as the report's program generator does (4.3.2.4).
+//!
+//! Pure: the paths are computed from nominal data passed in ([`SequenceNominal`]); no
+//! I/O, no clock, no truth. Every request line is checked against the 80-byte limit of
+//! `docs/protocol.md` when the sequence is built.
+
+mod ir;
+mod laser;
+mod nominal;
+mod ushape;
+
+pub use ir::{Apply, Expect, Instr, Place, RotSrc, Sequence, Store, TargetDef, TransSrc};
+pub use nominal::{
+    BliskNominal, BoxNominal, CylinderNominal, DrillNominal, FacePoint, LaserNominal,
+    MotionNominal, PoseNominal, RodNominal, SequenceNominal, UToolNominal,
+};
+
+use crate::geometry::{abb_from_rot, rot_from_abb, GeometryError, Pose, Rot, Vec3};
+
+/// Why a sequence could not be built from the nominal data.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum SequenceError {
+    /// A nominal value is not usable (non-finite, zero vector, bad quaternion); `what`
+    /// names the field.
+    #[error("nominal data, {what}: {source}")]
+    Geometry {
+        /// The nominal field.
+        what: String,
+        /// The geometric reason.
+        source: GeometryError,
+    },
+    /// A nominal value is outside what the procedure can work with; `what` names it.
+    #[error("nominal data, {what}: {reason}")]
+    Nominal {
+        /// The nominal field.
+        what: String,
+        /// Why it cannot be used.
+        reason: String,
+    },
+    /// A request line would not fit the protocol's 80 bytes (with its terminator).
+    #[error("request line too long ({len} bytes with terminator, max 80): {line}")]
+    LineTooLong {
+        /// The line.
+        line: String,
+        /// Its length with `\n`.
+        len: usize,
+    },
+    /// An operator message RAPID cannot show: longer than 80 characters, not printable
+    /// ASCII, or with a `"` or `\\`.
+    #[error("operator message not showable by TPWrite: {0}")]
+    BadMessage(String),
+    /// An unknown procedure name.
+    #[error(
+        "unknown procedure '{0}' (one of laser-tool, three-plane, blisk, ushape-tool, ushape-object)"
+    )]
+    UnknownProcedure(String),
+}
+
+/// The procedures the virtual cell and the RAPID modules implement.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
+pub enum Procedure {
+    /// 4.3.1: the laser beam in the flange frame, on the bevelled cylinder.
+    LaserTool,
+    /// 4.3.2: a work object from three faces, with the laser tool.
+    ThreePlane,
+    /// 4.3.3: a work object from its inner circular edge, with the laser tool.
+    Blisk,
+    /// 4.4.1: the U-tool's crossing and the rod calibrator's TCP.
+    UshapeTool,
+    /// 4.4.2: a coaxial object of unknown radius, with the U-tool.
+    UshapeObject,
+}
+
+impl Procedure {
+    /// All procedures, in the order `--procedure all` runs them.
+    pub const ALL: [Procedure; 5] = [
+        Procedure::LaserTool,
+        Procedure::ThreePlane,
+        Procedure::Blisk,
+        Procedure::UshapeTool,
+        Procedure::UshapeObject,
+    ];
+
+    /// The protocol name (`START <name> …`).
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Procedure::LaserTool => "laser-tool",
+            Procedure::ThreePlane => "three-plane",
+            Procedure::Blisk => "blisk",
+            Procedure::UshapeTool => "ushape-tool",
+            Procedure::UshapeObject => "ushape-object",
+        }
+    }
+
+    /// Parses a protocol name.
+    pub fn parse(name: &str) -> Result<Self, SequenceError> {
+        Self::ALL
+            .into_iter()
+            .find(|p| p.as_str() == name)
+            .ok_or_else(|| SequenceError::UnknownProcedure(name.to_string()))
+    }
+
+    /// The measurement-tool calibration this procedure builds on, if any.
+    pub fn prerequisite(self) -> Option<Procedure> {
+        match self {
+            Procedure::ThreePlane | Procedure::Blisk => Some(Procedure::LaserTool),
+            Procedure::UshapeObject => Some(Procedure::UshapeTool),
+            Procedure::LaserTool | Procedure::UshapeTool => None,
+        }
+    }
+
+    /// The RAPID module name the generator writes (`<name>.mod`).
+    pub fn module_name(self) -> &'static str {
+        match self {
+            Procedure::LaserTool => "CcLaserTool",
+            Procedure::ThreePlane => "CcThreePlane",
+            Procedure::Blisk => "CcBlisk",
+            Procedure::UshapeTool => "CcUshapeTool",
+            Procedure::UshapeObject => "CcUshapeObject",
+        }
+    }
+
+    /// Whether the procedure uses the laser (else the U-tool beams).
+    pub fn uses_laser(self) -> bool {
+        matches!(
+            self,
+            Procedure::LaserTool | Procedure::ThreePlane | Procedure::Blisk
+        )
+    }
+}
+
+/// The names the sequences give the calibrated tools and objects (`START … <name>`), and
+/// the RAPID data they write.
+pub mod names {
+    /// The laser measurement tool (tooldata `tCcLaser`).
+    pub const LASER_TOOL: &str = "tCcLaser";
+    /// The three-plane work object (wobjdata `wCcBox`).
+    pub const BOX_OBJECT: &str = "wCcBox";
+    /// The blisk work object (wobjdata `wCcBlisk`).
+    pub const BLISK_OBJECT: &str = "wCcBlisk";
+    /// The U-tool with its rod calibrator (tooldata `tCcRod`).
+    pub const ROD_TOOL: &str = "tCcRod";
+    /// The coaxial object on the flange (tooldata `tCcDrill`).
+    pub const DRILL_TOOL: &str = "tCcDrill";
+}
+
+/// Builds the sequence of one procedure from the nominal data.
+pub fn build(proc_: Procedure, nominal: &SequenceNominal) -> Result<Sequence, SequenceError> {
+    let seq = match proc_ {
+        Procedure::LaserTool => laser::laser_tool(nominal)?,
+        Procedure::ThreePlane => laser::three_plane(nominal)?,
+        Procedure::Blisk => laser::blisk(nominal)?,
+        Procedure::UshapeTool => ushape::ushape_tool(nominal)?,
+        Procedure::UshapeObject => ushape::ushape_object(nominal)?,
+    };
+    seq.check_lines()?;
+    Ok(seq)
+}
+
+/// Builds all five sequences.
+pub fn build_all(nominal: &SequenceNominal) -> Result<Vec<Sequence>, SequenceError> {
+    Procedure::ALL
+        .into_iter()
+        .map(|p| build(p, nominal))
+        .collect()
+}
+
+fn vec3(what: &str, v: [f64; 3]) -> Result<Vec3, SequenceError> {
+    if v.iter().all(|c| c.is_finite()) {
+        Ok(Vec3::from(v))
+    } else {
+        Err(SequenceError::Geometry {
+            what: what.to_string(),
+            source: GeometryError::NotFinite { what: "component" },
+        })
+    }
+}
+
+fn unit(what: &str, v: [f64; 3]) -> Result<Vec3, SequenceError> {
+    let v = vec3(what, v)?;
+    let n = v.norm();
+    if n < 1e-9 {
+        return Err(SequenceError::Geometry {
+            what: what.to_string(),
+            source: GeometryError::ZeroVector { what: "direction" },
+        });
+    }
+    Ok(v / n)
+}
+
+fn rot(what: &str, q: [f64; 4]) -> Result<Rot, SequenceError> {
+    rot_from_abb(q).map_err(|source| SequenceError::Geometry {
+        what: what.to_string(),
+        source,
+    })
+}
+
+fn pose(what: &str, p: &PoseNominal) -> Result<Pose, SequenceError> {
+    Ok(Pose::new(vec3(what, p.trans)?, rot(what, p.rot)?))
+}
+
+fn positive(what: &str, v: f64) -> Result<f64, SequenceError> {
+    if v.is_finite() && v > 0.0 {
+        Ok(v)
+    } else {
+        Err(SequenceError::Nominal {
+            what: what.to_string(),
+            reason: format!("must be a positive number, got {v}"),
+        })
+    }
+}
+
+/// Two unit vectors spanning the plane normal to `n` (`u × v = n`).
+fn plane_axes(n: &Vec3) -> (Vec3, Vec3) {
+    let helper = if n.x.abs() < 0.9 {
+        Vec3::x()
+    } else {
+        Vec3::y()
+    };
+    let u = (helper - n * n.dot(&helper)).normalize();
+    let v = n.cross(&u);
+    (u, v)
+}
+
+fn arr(v: &Vec3) -> [f64; 3] {
+    [v.x, v.y, v.z]
+}
+
+fn quat(r: &Rot) -> [f64; 4] {
+    abb_from_rot(r)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn every_procedure_builds_from_the_default_nominal() {
+        let nominal = SequenceNominal::default();
+        for p in Procedure::ALL {
+            let seq = build(p, &nominal).unwrap_or_else(|e| panic!("{}: {e}", p.as_str()));
+            assert_eq!(seq.procedure, p);
+            assert!(seq.instrs.len() > 5, "{} too short", p.as_str());
+            assert!(
+                matches!(seq.instrs.iter().find(|i| matches!(i, Instr::Request { .. })),
+                    Some(Instr::Request { line, .. }) if line.starts_with("START ")),
+                "{} must start its run first",
+                p.as_str()
+            );
+            assert!(seq.instrs.iter().any(|i| matches!(i, Instr::Finish { .. })));
+        }
+    }
+
+    #[test]
+    fn names_round_trip_and_prerequisites() {
+        for p in Procedure::ALL {
+            assert_eq!(Procedure::parse(p.as_str()), Ok(p));
+        }
+        assert!(Procedure::parse("four-point").is_err());
+        assert_eq!(
+            Procedure::ThreePlane.prerequisite(),
+            Some(Procedure::LaserTool)
+        );
+        assert_eq!(
+            Procedure::UshapeObject.prerequisite(),
+            Some(Procedure::UshapeTool)
+        );
+        assert_eq!(Procedure::LaserTool.prerequisite(), None);
+    }
+
+    #[test]
+    fn nan_in_nominal_is_an_error() {
+        let mut nominal = SequenceNominal::default();
+        nominal.cylinder.centre[0] = f64::NAN;
+        assert!(build(Procedure::LaserTool, &nominal).is_err());
+        let mut nominal = SequenceNominal::default();
+        nominal.rod.radius_mm = f64::NAN;
+        assert!(build(Procedure::UshapeTool, &nominal).is_err());
+    }
+
+    #[test]
+    fn plane_axes_are_orthonormal() {
+        for n in [Vec3::z(), Vec3::x(), Vec3::new(1.0, 2.0, 3.0).normalize()] {
+            let (u, v) = plane_axes(&n);
+            assert!(u.dot(&n).abs() < 1e-12 && v.dot(&n).abs() < 1e-12);
+            assert!((u.cross(&v) - n).norm() < 1e-12);
+        }
+    }
+}

@@ -1,0 +1,363 @@
+//! The laser procedures' sequences: laser-tool (4.3.1), three-plane (4.3.2) and blisk
+//! (4.3.3).
+
+use super::{
+    arr, names, plane_axes, pose, positive, quat, rot, unit, vec3, Apply, Instr, Place, Procedure,
+    Sequence, SequenceError, SequenceNominal,
+};
+use crate::geometry::{Rot, Vec3};
+
+/// Formats a number as a request token: `dec` decimals, trailing zeros trimmed (what
+/// RAPID's `NumToStr` writes).
+pub(crate) fn num(v: f64, dec: usize) -> String {
+    let s = format!("{v:.dec$}");
+    let s = if s.contains('.') {
+        s.trim_end_matches('0').trim_end_matches('.').to_string()
+    } else {
+        s
+    };
+    if s == "-0" {
+        "0".to_string()
+    } else {
+        s
+    }
+}
+
+/// The flange position that puts the laser spot at `spot` with reading `reading`, for
+/// flange orientation `r`: `F = spot − R (o + L d)` (equation 10 solved for the flange).
+fn flange_for_spot(spot: &Vec3, reading: f64, r: &Rot, o: &Vec3, d: &Vec3) -> Vec3 {
+    spot - r * (o + d * reading)
+}
+
+struct LaserGeom {
+    origin: Vec3,
+    dir: Vec3,
+    standoff: f64,
+    home: Rot,
+}
+
+fn laser_geom(n: &SequenceNominal) -> Result<LaserGeom, SequenceError> {
+    Ok(LaserGeom {
+        origin: vec3("laser.origin_e", n.laser.origin_e)?,
+        dir: unit("laser.dir_e", n.laser.dir_e)?,
+        standoff: positive("laser.standoff_mm", n.laser.standoff_mm)?,
+        home: rot("home_rot", n.home_rot)?,
+    })
+}
+
+/// The orientation that points the beam along `beam` (B), turning the home orientation
+/// by the shortest arc.
+fn aim(g: &LaserGeom, beam: &Vec3) -> Rot {
+    let now = g.home * g.dir;
+    let turn = Rot::rotation_between(&now, beam).unwrap_or_else(|| {
+        let (u, _) = plane_axes(&now);
+        Rot::from_axis_angle(&nalgebra::Unit::new_normalize(u), std::f64::consts::PI)
+    });
+    turn * g.home
+}
+
+/// One straight scan: approach, report on, `BEGIN SCAN`, move at scan speed, `END SCAN`.
+#[allow(clippy::too_many_arguments)]
+fn scan(
+    seq: &mut Sequence,
+    name: &str,
+    from: Vec3,
+    to: Vec3,
+    r: &Rot,
+    index: usize,
+    n: &SequenceNominal,
+    store: Option<&str>,
+) {
+    let a = seq.constant(&format!("{name}a"), arr(&from), quat(r));
+    let b = seq.constant(&format!("{name}b"), arr(&to), quat(r));
+    seq.move_l(Place::at(&a), n.motion.transfer_speed_mm_s);
+    seq.push(Instr::Report(true));
+    seq.request(format!("BEGIN SCAN {index}"));
+    seq.move_l(Place::at(&b), n.motion.scan_speed_mm_s);
+    match store {
+        Some(var) => seq.request_pos("END SCAN", var),
+        None => seq.request_then("END SCAN", "["),
+    }
+    seq.push(Instr::Report(false));
+}
+
+/// laser-tool: S = 5 stations, 3 radial scans each across the cylinder's inner edge.
+/// Stations 1 and 2 share the home orientation at two heights (the beam direction,
+/// 4.3.1.2 step 5); stations 3–5 are tilted about three horizontal axes (step 6).
+pub(super) fn laser_tool(n: &SequenceNominal) -> Result<Sequence, SequenceError> {
+    let g = laser_geom(n)?;
+    let centre = vec3("cylinder.centre", n.cylinder.centre)?;
+    let axis = unit("cylinder.axis", n.cylinder.axis)?;
+    let radius = positive("cylinder.inner_radius_mm", n.cylinder.inner_radius_mm)?;
+    let half = positive("motion.scan_half_length_mm", n.motion.scan_half_length_mm)?;
+    let tilt = n.motion.station_tilt_deg;
+    if !(0.0..=15.0).contains(&tilt) || tilt < 3.0 {
+        return Err(SequenceError::Nominal {
+            what: "motion.station_tilt_deg".into(),
+            reason: format!(
+                "must be within 3..15° (beyond 15° the laser loses the edge), got {tilt}"
+            ),
+        });
+    }
+    let (u, v) = plane_axes(&axis);
+    let down = aim(&g, &-axis);
+    let mut stations: Vec<(Rot, f64)> = vec![(down, g.standoff - 5.0), (down, g.standoff + 7.0)];
+    for k in 0..3 {
+        let phi = (k as f64) * 120.0_f64.to_radians();
+        let tilt_axis = u * phi.cos() + v * phi.sin();
+        let r = Rot::from_axis_angle(&nalgebra::Unit::new_normalize(tilt_axis), tilt.to_radians())
+            * down;
+        stations.push((r, g.standoff));
+    }
+
+    let mut seq = Sequence::new(Procedure::LaserTool);
+    seq.say("laser-tool: beam of the laser sensor, on the bevelled cylinder");
+    seq.request_then(format!("START laser-tool {}", names::LASER_TOOL), "RUN");
+    for (k, (r, reading)) in stations.iter().enumerate() {
+        let station = k + 1;
+        seq.say(format!(
+            "laser-tool: station {station} of {}",
+            stations.len()
+        ));
+        seq.request(format!("BEGIN STATION {station}"));
+        for j in 0..3 {
+            let theta = (30.0 + 120.0 * j as f64).to_radians();
+            let radial = u * theta.cos() + v * theta.sin();
+            let spot_a = centre + radial * (radius - half);
+            let spot_b = centre + radial * (radius + half);
+            let from = flange_for_spot(&spot_a, *reading, r, &g.origin, &g.dir);
+            let to = flange_for_spot(&spot_b, *reading, r, &g.origin, &g.dir);
+            scan(
+                &mut seq,
+                &format!("pS{station}{}", j + 1),
+                from,
+                to,
+                r,
+                j + 1,
+                n,
+                None,
+            );
+        }
+        seq.request_then("END STATION", "[");
+    }
+    seq.push(Instr::Finish {
+        apply: Apply::Tool {
+            name: names::LASER_TOOL.into(),
+            trans_key: "tframe_trans".into(),
+            rot_key: "tframe_rot".into(),
+        },
+    });
+    seq.say("laser-tool: done");
+    Ok(seq)
+}
+
+/// three-plane: the nominal frame and points go to cellcal, then each point is measured
+/// standing still with the beam along the face's inward normal.
+pub(super) fn three_plane(n: &SequenceNominal) -> Result<Sequence, SequenceError> {
+    let g = laser_geom(n)?;
+    let frame = pose("box.frame", &n.box_.frame)?;
+    let clearance = positive("motion.clearance_mm", n.motion.clearance_mm)?;
+    for face in 1..=3u8 {
+        let count = n.box_.points.iter().filter(|p| p.face == face).count();
+        if count < 3 {
+            return Err(SequenceError::Nominal {
+                what: "box.points".into(),
+                reason: format!("face {face} has {count} points, needs at least 3"),
+            });
+        }
+    }
+    let mut seq = Sequence::new(Procedure::ThreePlane);
+    seq.builds_on = Some(names::LASER_TOOL.into());
+    seq.say("three-plane: work object from three faces of the box");
+    seq.request_then(
+        format!(
+            "START three-plane {} {}",
+            names::BOX_OBJECT,
+            names::LASER_TOOL
+        ),
+        "RUN",
+    );
+    seq.request(nom_frame(&frame));
+    let mut index = [0usize; 4];
+    let mut measured = Vec::new();
+    for p in &n.box_.points {
+        let face = p.face;
+        if !(1..=3).contains(&face) {
+            return Err(SequenceError::Nominal {
+                what: "box.points.face".into(),
+                reason: format!("must be 1..3, got {face}"),
+            });
+        }
+        index[face as usize] += 1;
+        let i = index[face as usize];
+        let point = vec3("box.points.point", p.point)?;
+        let normal = unit("box.points.normal", p.normal)?;
+        seq.request(format!(
+            "NOM PT {face} {i} {} {} {}",
+            num(point.x, 3),
+            num(point.y, 3),
+            num(point.z, 3)
+        ));
+        measured.push((face, i, point, normal));
+    }
+    for (face, i, point, normal) in measured {
+        let r = aim(&g, &-normal);
+        let at = flange_for_spot(&point, g.standoff, &r, &g.origin, &g.dir);
+        let t = seq.constant(&format!("pP{face}{i}"), arr(&at), quat(&r));
+        seq.say(format!("three-plane: face {face}, point {i}"));
+        let off = arr(&(normal * clearance));
+        seq.move_l(Place::offs(&t, off), n.motion.transfer_speed_mm_s);
+        seq.move_l(Place::at(&t), n.motion.transfer_speed_mm_s);
+        seq.push(Instr::Report(true));
+        seq.push(Instr::Wait {
+            seconds: n.motion.settle_s,
+        });
+        seq.request_then(format!("MEASURE {face} {i}"), "[");
+        seq.push(Instr::Report(false));
+        seq.move_l(Place::offs(&t, off), n.motion.transfer_speed_mm_s);
+    }
+    seq.push(Instr::Finish {
+        apply: Apply::Wobj {
+            name: names::BOX_OBJECT.into(),
+            trans_key: "uframe_trans".into(),
+            rot_key: "uframe_rot".into(),
+        },
+    });
+    seq.say("three-plane: done");
+    Ok(seq)
+}
+
+/// `NOM FRAME x y z q1 q2 q3 q4`.
+fn nom_frame(frame: &crate::geometry::Pose) -> String {
+    let q = frame.quat_abb();
+    format!(
+        "NOM FRAME {} {} {} {} {} {} {}",
+        num(frame.trans.x, 3),
+        num(frame.trans.y, 3),
+        num(frame.trans.z, 3),
+        num(q[0], 6),
+        num(q[1], 6),
+        num(q[2], 6),
+        num(q[3], 6)
+    )
+}
+
+/// blisk: four radial scans from inside the hole outward across the inner edge, the beam
+/// along the blisk's axis.
+pub(super) fn blisk(n: &SequenceNominal) -> Result<Sequence, SequenceError> {
+    let g = laser_geom(n)?;
+    let frame = pose("blisk.frame", &n.blisk.frame)?;
+    let radius = positive("blisk.inner_radius_mm", n.blisk.inner_radius_mm)?;
+    let half = positive("motion.scan_half_length_mm", n.motion.scan_half_length_mm)?;
+    let axis = frame.rot * Vec3::z();
+    let (u, v) = (frame.rot * Vec3::x(), frame.rot * Vec3::y());
+    let r = aim(&g, &-axis);
+    let mut seq = Sequence::new(Procedure::Blisk);
+    seq.builds_on = Some(names::LASER_TOOL.into());
+    seq.say("blisk: work object from the inner circular edge");
+    seq.request_then(
+        format!("START blisk {} {}", names::BLISK_OBJECT, names::LASER_TOOL),
+        "RUN",
+    );
+    seq.request(nom_frame(&frame));
+    for j in 0..4 {
+        let theta = (45.0 + 90.0 * j as f64).to_radians();
+        let radial = u * theta.cos() + v * theta.sin();
+        let spot_a = frame.trans + radial * (radius - half);
+        let spot_b = frame.trans + radial * (radius + half);
+        let from = flange_for_spot(&spot_a, g.standoff - 5.0, &r, &g.origin, &g.dir);
+        let to = flange_for_spot(&spot_b, g.standoff - 5.0, &r, &g.origin, &g.dir);
+        seq.say(format!("blisk: scan {} of 4", j + 1));
+        scan(
+            &mut seq,
+            &format!("pB{}", j + 1),
+            from,
+            to,
+            &r,
+            j + 1,
+            n,
+            None,
+        );
+    }
+    seq.push(Instr::Finish {
+        apply: Apply::Wobj {
+            name: names::BLISK_OBJECT.into(),
+            trans_key: "uframe_trans".into(),
+            rot_key: "uframe_rot".into(),
+        },
+    });
+    seq.say("blisk: done");
+    Ok(seq)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::sequence::{build, TargetDef};
+
+    #[test]
+    fn numbers_are_written_like_numtostr() {
+        assert_eq!(num(800.0, 3), "800");
+        assert_eq!(num(-12.3456, 3), "-12.346");
+        assert_eq!(num(0.70710678, 6), "0.707107");
+        assert_eq!(num(-0.0000001, 6), "0");
+    }
+
+    #[test]
+    fn laser_tool_scans_put_the_spot_across_the_edge() {
+        let n = SequenceNominal::default();
+        let seq = build(Procedure::LaserTool, &n).expect("builds");
+        let g = laser_geom(&n).expect("geom");
+        let centre = Vec3::from(n.cylinder.centre);
+        let mut scans = 0;
+        for (name, def) in &seq.targets {
+            let TargetDef::Const { trans, rot: q } = def else {
+                continue;
+            };
+            let r = crate::geometry::rot_from_abb(*q).expect("unit");
+            // Where the beam crosses the top face's plane.
+            let o = Vec3::from(*trans) + r * g.origin;
+            let d = r * g.dir;
+            let s = (centre.z - o.z) / d.z;
+            let spot = o + d * s;
+            let radial = ((spot - centre).xy()).norm();
+            if name.ends_with('a') {
+                assert!((radial - 14.0).abs() < 0.5, "{name}: {radial}");
+                scans += 1;
+            } else {
+                assert!((radial - 26.0).abs() < 0.5, "{name}: {radial}");
+            }
+            assert!((70.0..100.0).contains(&s), "{name}: reading {s}");
+        }
+        assert_eq!(scans, 15);
+    }
+
+    #[test]
+    fn three_plane_sends_every_nominal_point() {
+        let n = SequenceNominal::default();
+        let seq = build(Procedure::ThreePlane, &n).expect("builds");
+        let noms = seq
+            .instrs
+            .iter()
+            .filter(|i| matches!(i, Instr::Request { line, .. } if line.starts_with("NOM PT")))
+            .count();
+        let measures = seq
+            .instrs
+            .iter()
+            .filter(|i| matches!(i, Instr::Request { line, .. } if line.starts_with("MEASURE")))
+            .count();
+        assert_eq!((noms, measures), (9, 9));
+    }
+
+    #[test]
+    fn three_plane_refuses_a_face_with_two_points() {
+        let mut n = SequenceNominal::default();
+        n.box_
+            .points
+            .retain(|p| !(p.face == 2 && p.point[1] > 150.0));
+        assert!(matches!(
+            build(Procedure::ThreePlane, &n),
+            Err(SequenceError::Nominal { .. })
+        ));
+    }
+}

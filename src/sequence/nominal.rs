@@ -1,0 +1,311 @@
+//! The nominal (CAD) data the sequences are computed from: what a RAPID program may know
+//! before any calibration. Never the truth of the virtual cell.
+//!
+//! Loaded from a TOML file by `cellcal rapid generate --nominal FILE`, or converted from
+//! the virtual cell's `sim::truth::Nominal`. Units mm, quaternions ABB `[w,x,y,z]`.
+
+use serde::{Deserialize, Serialize};
+
+/// A pose as nominal data: position in mm, ABB quaternion.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PoseNominal {
+    /// Position, mm.
+    pub trans: [f64; 3],
+    /// Orientation, ABB order `[w,x,y,z]`.
+    pub rot: [f64; 4],
+}
+
+/// The laser sensor's nominal mount on the flange.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LaserNominal {
+    /// The beam point at reading 0, in E, mm.
+    pub origin_e: [f64; 3],
+    /// The beam direction, in E (unit).
+    pub dir_e: [f64; 3],
+    /// The nominal stand-off (middle of the range), mm.
+    pub standoff_mm: f64,
+}
+
+/// The bevelled cylinder calibrator (4.3.1).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CylinderNominal {
+    /// Centre of the round top face, in B, mm.
+    pub centre: [f64; 3],
+    /// The cylinder axis, pointing up out of the top face, in B.
+    pub axis: [f64; 3],
+    /// Radius of the inner round face (where the 45° bevel starts), mm.
+    pub inner_radius_mm: f64,
+}
+
+/// A point to probe on a face of the box, with the face's outward normal.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct FacePoint {
+    /// Face number, 1..3.
+    pub face: u8,
+    /// The point, in B, mm.
+    pub point: [f64; 3],
+    /// The face's outward normal, in B.
+    pub normal: [f64; 3],
+}
+
+/// The box (aluminium ingot) of the three-plane method (4.3.2).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct BoxNominal {
+    /// The nominal object frame in B.
+    pub frame: PoseNominal,
+    /// The points to probe, at least 3 per face.
+    pub points: Vec<FacePoint>,
+}
+
+/// The blisk (4.3.3).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct BliskNominal {
+    /// The nominal frame: origin at the centre of the inner circle on the top face, z along
+    /// the axis (up).
+    pub frame: PoseNominal,
+    /// The inner circle's radius, mm.
+    pub inner_radius_mm: f64,
+}
+
+/// The U-shaped measurement tool (4.4.1), fixed in the cell.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct UToolNominal {
+    /// The beams' crossing point, in B, mm.
+    pub crossing: [f64; 3],
+    /// The beam plane's normal, in B (up).
+    pub plane_normal: [f64; 3],
+    /// The two beams' directions, in B.
+    pub beam_dirs: [[f64; 3]; 2],
+}
+
+/// The rod calibrator on the flange (known radius).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RodNominal {
+    /// The rod's radius, mm (known exactly).
+    pub radius_mm: f64,
+    /// The centre of the flat end (the TCP), in E, mm.
+    pub tip_e: [f64; 3],
+    /// The axis, from the flange toward the tip, in E.
+    pub dir_e: [f64; 3],
+}
+
+/// The coaxial object (a drill bit) on the flange, of unknown radius.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct DrillNominal {
+    /// The tip, in E, mm.
+    pub tip_e: [f64; 3],
+    /// The axis, from the flange toward the tip, in E.
+    pub dir_e: [f64; 3],
+}
+
+/// Speeds and path sizes of the sequences.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct MotionNominal {
+    /// Free moves between measurement points, mm/s.
+    pub transfer_speed_mm_s: f64,
+    /// Laser scans across an edge (4.3.1.5: 60 mm/s), mm/s.
+    pub scan_speed_mm_s: f64,
+    /// Half length of a laser scan across an edge, mm.
+    pub scan_half_length_mm: f64,
+    /// U-tool loops (4.4.1.6: 300–500 mm/s), mm/s.
+    pub loop_speed_mm_s: f64,
+    /// Radius of a U-tool loop, mm.
+    pub loop_radius_mm: f64,
+    /// Height of the beam plane above the rod's tip during a loop, mm.
+    pub loop_height_mm: f64,
+    /// The lift between the two axis loops (4.4.1.2: 20 mm), mm.
+    pub lift_mm: f64,
+    /// Speed of the TIP lifts through the beams, mm/s.
+    pub tip_speed_mm_s: f64,
+    /// Tilt of the TIP orientations against the loop orientation, degrees.
+    pub tip_tilt_deg: f64,
+    /// Tilt of laser-tool stations 3.. against station 1, degrees (≤ 15, 4.3.1.2).
+    pub station_tilt_deg: f64,
+    /// Standing time before a stationary laser measurement, s.
+    pub settle_s: f64,
+    /// Clearance for approach and retreat moves, mm.
+    pub clearance_mm: f64,
+}
+
+/// Everything the sequences are computed from.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SequenceNominal {
+    /// The robot's home orientation (flange z down), ABB order.
+    pub home_rot: [f64; 4],
+    /// The laser sensor.
+    pub laser: LaserNominal,
+    /// The bevelled cylinder.
+    pub cylinder: CylinderNominal,
+    /// The box.
+    #[serde(rename = "box")]
+    pub box_: BoxNominal,
+    /// The blisk.
+    pub blisk: BliskNominal,
+    /// The U-tool.
+    pub utool: UToolNominal,
+    /// The rod calibrator.
+    pub rod: RodNominal,
+    /// The drill bit.
+    pub drill: DrillNominal,
+    /// Speeds and sizes.
+    pub motion: MotionNominal,
+}
+
+impl Default for MotionNominal {
+    fn default() -> Self {
+        Self {
+            transfer_speed_mm_s: 500.0,
+            scan_speed_mm_s: 60.0,
+            scan_half_length_mm: 6.0,
+            loop_speed_mm_s: 400.0,
+            loop_radius_mm: 15.0,
+            loop_height_mm: 10.0,
+            lift_mm: 20.0,
+            tip_speed_mm_s: 20.0,
+            tip_tilt_deg: 12.0,
+            station_tilt_deg: 10.0,
+            settle_s: 0.3,
+            clearance_mm: 25.0,
+        }
+    }
+}
+
+impl Default for SequenceNominal {
+    /// A cell laid out in the IRB 1600's reach; the virtual cell replaces it by the
+    /// nominal data it draws.
+    fn default() -> Self {
+        let box_origin = [760.0, 120.0, 250.0];
+        let points = box_points(box_origin, [100.0, 80.0, 60.0]);
+        Self {
+            home_rot: [0.0, 1.0, 0.0, 0.0],
+            laser: LaserNominal {
+                origin_e: [0.0, 0.0, 60.0],
+                dir_e: [0.0, 0.0, 1.0],
+                standoff_mm: 85.0,
+            },
+            cylinder: CylinderNominal {
+                centre: [800.0, -200.0, 300.0],
+                axis: [0.0, 0.0, 1.0],
+                inner_radius_mm: 20.0,
+            },
+            box_: BoxNominal {
+                frame: PoseNominal {
+                    trans: box_origin,
+                    rot: [1.0, 0.0, 0.0, 0.0],
+                },
+                points,
+            },
+            blisk: BliskNominal {
+                frame: PoseNominal {
+                    trans: [650.0, 250.0, 320.0],
+                    rot: [1.0, 0.0, 0.0, 0.0],
+                },
+                inner_radius_mm: 30.0,
+            },
+            utool: UToolNominal {
+                crossing: [900.0, 0.0, 400.0],
+                plane_normal: [0.0, 0.0, 1.0],
+                beam_dirs: [
+                    [
+                        std::f64::consts::FRAC_1_SQRT_2,
+                        std::f64::consts::FRAC_1_SQRT_2,
+                        0.0,
+                    ],
+                    [
+                        std::f64::consts::FRAC_1_SQRT_2,
+                        -std::f64::consts::FRAC_1_SQRT_2,
+                        0.0,
+                    ],
+                ],
+            },
+            rod: RodNominal {
+                radius_mm: 5.0,
+                tip_e: [0.0, 0.0, 100.0],
+                dir_e: [0.0, 0.0, 1.0],
+            },
+            drill: DrillNominal {
+                tip_e: [0.0, 0.0, 120.0],
+                dir_e: [0.0, 0.0, 1.0],
+            },
+            motion: MotionNominal::default(),
+        }
+    }
+}
+
+/// Three points on each of three faces of an axis-aligned box with a corner at `origin`
+/// and size `dims`: the top (+z), the face x = origin.x (−x) and the face y = origin.y
+/// (−y). Public so that converters from other nominal sources lay them out the same way.
+pub fn box_points(origin: [f64; 3], dims: [f64; 3]) -> Vec<FacePoint> {
+    let [ox, oy, oz] = origin;
+    let [dx, dy, dz] = dims;
+    let mut out = Vec::new();
+    for (u, v) in [(0.25, 0.25), (0.75, 0.3), (0.4, 0.75)] {
+        out.push(FacePoint {
+            face: 1,
+            point: [ox + u * dx, oy + v * dy, oz + dz],
+            normal: [0.0, 0.0, 1.0],
+        });
+    }
+    for (u, v) in [(0.25, 0.3), (0.75, 0.35), (0.5, 0.75)] {
+        out.push(FacePoint {
+            face: 2,
+            point: [ox, oy + u * dy, oz + v * dz],
+            normal: [-1.0, 0.0, 0.0],
+        });
+    }
+    for (u, v) in [(0.25, 0.3), (0.75, 0.35), (0.5, 0.75)] {
+        out.push(FacePoint {
+            face: 3,
+            point: [ox + u * dx, oy, oz + v * dz],
+            normal: [0.0, -1.0, 0.0],
+        });
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn default_round_trips_through_toml() {
+        let n = SequenceNominal::default();
+        let text = toml::to_string(&n).expect("serialises");
+        let back: SequenceNominal = toml::from_str(&text).expect("parses");
+        assert_eq!(n, back);
+    }
+
+    #[test]
+    fn unknown_keys_are_refused() {
+        let n = SequenceNominal::default();
+        let mut text = toml::to_string(&n).expect("serialises");
+        text.push_str("\n[extra]\nx = 1\n");
+        let err = toml::from_str::<SequenceNominal>(&text).unwrap_err();
+        assert!(err.to_string().contains("extra"), "{err}");
+    }
+
+    #[test]
+    fn box_points_lie_on_their_faces() {
+        let pts = box_points([0.0, 0.0, 0.0], [10.0, 20.0, 30.0]);
+        assert_eq!(pts.len(), 9);
+        for p in &pts {
+            match p.face {
+                1 => assert_eq!(p.point[2], 30.0),
+                2 => assert_eq!(p.point[0], 0.0),
+                3 => assert_eq!(p.point[1], 0.0),
+                f => panic!("face {f}"),
+            }
+        }
+    }
+}

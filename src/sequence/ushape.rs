@@ -1,0 +1,322 @@
+//! The U-tool procedures' sequences: ushape-tool (4.4.1) and ushape-object (4.4.2).
+//!
+//! A loop is entered from above at a start point that lies between the two beams (on
+//! the bisector of their directions), so that the descent blocks neither; the first loop
+//! is centred on the nominal crossing, the later ones on the flange positions cellcal
+//! returns (4.4.1.6 c).
+
+use super::{
+    arr, names, plane_axes, positive, quat, rot, unit, vec3, Apply, Instr, Place, Procedure,
+    RotSrc, Sequence, SequenceError, SequenceNominal, TransSrc,
+};
+use crate::geometry::{Rot, Vec3};
+
+struct LoopGeom {
+    normal: Vec3,
+    start: Vec3,
+    radius: f64,
+    clearance: f64,
+    speed: f64,
+}
+
+fn loop_geom(n: &SequenceNominal, object_radius: f64) -> Result<LoopGeom, SequenceError> {
+    let normal = unit("utool.plane_normal", n.utool.plane_normal)?;
+    let b1 = unit("utool.beam_dirs[0]", n.utool.beam_dirs[0])?;
+    let b2 = unit("utool.beam_dirs[1]", n.utool.beam_dirs[1])?;
+    let radius = positive("motion.loop_radius_mm", n.motion.loop_radius_mm)?;
+    let speed = positive("motion.loop_speed_mm_s", n.motion.loop_speed_mm_s)?;
+    let clearance = positive("motion.clearance_mm", n.motion.clearance_mm)?;
+    // The start direction: the bisector of the two beams in the plane (far from both).
+    let flat = |b: Vec3| b - normal * normal.dot(&b);
+    let (b1, b2) = (flat(b1), flat(b2));
+    let bis = if (b1 + b2).norm() > 1e-6 {
+        b1 + b2
+    } else {
+        plane_axes(&normal).0
+    };
+    let start_dir = bis.normalize();
+    let sin_half = b1.normalize().cross(&start_dir).norm();
+    let free = radius * sin_half;
+    if free < object_radius + 2.0 {
+        return Err(SequenceError::Nominal {
+            what: "motion.loop_radius_mm".into(),
+            reason: format!(
+                "the loop's start point is {free:.1} mm from a beam; it must clear the object (radius {object_radius} mm) by 2 mm"
+            ),
+        });
+    }
+    Ok(LoopGeom {
+        normal,
+        start: start_dir * radius,
+        radius,
+        clearance,
+        speed,
+    })
+}
+
+/// One loop around `centre`: approach from above the start point, descend, report on,
+/// `BEGIN LOOP k`, circle, `END LOOP` → `var`, report off, retreat up.
+fn beam_loop(seq: &mut Sequence, centre: &str, k: usize, var: &str, g: &LoopGeom, approach: f64) {
+    let start = arr(&g.start);
+    let above = arr(&(g.start + g.normal * g.clearance));
+    seq.say(format!(
+        "loop {k}: around the crossing, radius {} mm",
+        g.radius
+    ));
+    seq.move_l(Place::offs(centre, above), approach);
+    seq.move_l(Place::offs(centre, start), approach);
+    seq.push(Instr::Report(true));
+    seq.request(format!("BEGIN LOOP {k}"));
+    seq.push(Instr::Circle {
+        centre: Place::at(centre),
+        start,
+        normal: arr(&g.normal),
+        speed_mm_s: g.speed,
+    });
+    seq.request_pos("END LOOP", var);
+    seq.push(Instr::Report(false));
+    seq.move_l(Place::offs(centre, above), approach);
+}
+
+/// The flange position that puts the point `h` above the tip (along the axis) at the
+/// crossing, for orientation `r`.
+fn flange_with_axis_point_at(crossing: &Vec3, tip_e: &Vec3, dir_e: &Vec3, h: f64, r: &Rot) -> Vec3 {
+    crossing - r * (tip_e - dir_e * h)
+}
+
+/// A target variable `name := [trans of <pos var>, rot of <rot target>]`.
+fn set_from_pos(seq: &mut Sequence, name: &str, pos_var: &str, rot: RotSrc) -> String {
+    let t = seq.variable(name);
+    seq.push(Instr::Set {
+        target: t.clone(),
+        trans: TransSrc::Pos(pos_var.into()),
+        rot,
+    });
+    t
+}
+
+/// ushape-tool: loops 1–3 (axis), then K = 4 tilted TIP lifts through the crossing.
+pub(super) fn ushape_tool(n: &SequenceNominal) -> Result<Sequence, SequenceError> {
+    let home = rot("home_rot", n.home_rot)?;
+    let crossing = vec3("utool.crossing", n.utool.crossing)?;
+    let radius = positive("rod.radius_mm", n.rod.radius_mm)?;
+    let tip = vec3("rod.tip_e", n.rod.tip_e)?;
+    let dir = unit("rod.dir_e", n.rod.dir_e)?;
+    let g = loop_geom(n, radius)?;
+    let m = &n.motion;
+    let h0 = positive("motion.loop_height_mm", m.loop_height_mm)?;
+    let lift = positive("motion.lift_mm", m.lift_mm)?;
+    let tip_speed = positive("motion.tip_speed_mm_s", m.tip_speed_mm_s)?;
+    let approach = m.transfer_speed_mm_s;
+
+    let mut seq = Sequence::new(Procedure::UshapeTool);
+    seq.say("ushape-tool: U-tool crossing and rod calibrator TCP");
+    seq.request_then(format!("START ushape-tool {}", names::ROD_TOOL), "RUN");
+    seq.request(format!("NOM RADIUS {}", super::laser::num(radius, 4)));
+
+    let c1 = flange_with_axis_point_at(&crossing, &tip, &dir, h0, &home);
+    let l1 = seq.constant("pL1", arr(&c1), quat(&home));
+    beam_loop(&mut seq, &l1, 1, "posL1", &g, approach);
+    let l2 = set_from_pos(&mut seq, "pL2", "posL1", RotSrc::Target(l1.clone()));
+    beam_loop(&mut seq, &l2, 2, "posL2", &g, approach);
+    let l2r = set_from_pos(&mut seq, "pL2r", "posL2", RotSrc::Target(l1.clone()));
+    // Loop 3: lifted along the plane normal.
+    seq.say(format!("loop 3: lifted {lift} mm"));
+    let lifted = arr(&(g.normal * lift));
+    let start = arr(&(g.start + g.normal * lift));
+    let above = arr(&(g.start + g.normal * (lift + g.clearance)));
+    seq.move_l(Place::offs(&l2r, above), approach);
+    seq.move_l(Place::offs(&l2r, start), approach);
+    seq.push(Instr::Report(true));
+    seq.request("BEGIN LOOP 3");
+    seq.push(Instr::Circle {
+        centre: Place::offs(&l2r, lifted),
+        start: arr(&g.start),
+        normal: arr(&g.normal),
+        speed_mm_s: g.speed,
+    });
+    seq.request_pos("END LOOP", "posL3");
+    seq.push(Instr::Report(false));
+    seq.move_l(Place::offs(&l2r, above), approach);
+    seq.request_orient("GET axis_rot", "oAxis");
+
+    // TIP k: tilted about four horizontal axes, pivoting about the rod point that loop 2
+    // put at the crossing; start with the tip below the beams, lift along the rod until
+    // both clear.
+    let (u, v) = plane_axes(&g.normal);
+    let pivot_e = tip - dir * h0;
+    let below = 4.0 + radius * m.tip_tilt_deg.to_radians().tan();
+    for k in 0..4 {
+        let phi = (k as f64) * 90.0_f64.to_radians();
+        let axis = u * phi.cos() + v * phi.sin();
+        let rk = Rot::from_axis_angle(
+            &nalgebra::Unit::new_normalize(axis),
+            m.tip_tilt_deg.to_radians(),
+        ) * home;
+        // Flange offset from the loop-2 result: same pivot point in B, tip `below` under
+        // the crossing along the tilted axis.
+        let rod_b = rk * dir;
+        let offset = home * pivot_e - rk * tip + rod_b * below;
+        let ok = seq.constant(&format!("pT{}", k + 1), arr(&c1), quat(&rk));
+        let t = set_from_pos(
+            &mut seq,
+            &format!("pTip{}", k + 1),
+            "posL2",
+            RotSrc::Target(ok),
+        );
+        let start = arr(&offset);
+        let end = arr(&(offset - rod_b * (2.0 * below)));
+        let above = arr(&(offset - rod_b * (below + g.clearance + h0)));
+        seq.say(format!(
+            "tip {}: tilted {} deg, lifting through the crossing",
+            k + 1,
+            m.tip_tilt_deg
+        ));
+        seq.move_l(Place::offs(&t, above), approach);
+        seq.move_l(Place::offs(&t, start), approach);
+        seq.push(Instr::Report(true));
+        seq.request(format!("BEGIN TIP {}", k + 1));
+        seq.move_l(Place::offs(&t, end), tip_speed);
+        seq.request_then("END TIP", "[");
+        seq.push(Instr::Report(false));
+        seq.move_l(Place::offs(&t, above), approach);
+    }
+    seq.push(Instr::Finish {
+        apply: Apply::Tool {
+            name: names::ROD_TOOL.into(),
+            trans_key: "tframe_trans".into(),
+            rot_key: "tframe_rot".into(),
+        },
+    });
+    seq.say("ushape-tool: done");
+    Ok(seq)
+}
+
+/// ushape-object: loops 1–2 (axis), loop 3 with the axis perpendicular to the beams,
+/// then one lift along the axis until both beams clear at the tip.
+pub(super) fn ushape_object(n: &SequenceNominal) -> Result<Sequence, SequenceError> {
+    let home = rot("home_rot", n.home_rot)?;
+    let crossing = vec3("utool.crossing", n.utool.crossing)?;
+    let tip = vec3("drill.tip_e", n.drill.tip_e)?;
+    let dir = unit("drill.dir_e", n.drill.dir_e)?;
+    // The object's radius is unknown; plan the loop for the rod's.
+    let g = loop_geom(n, positive("rod.radius_mm", n.rod.radius_mm)?)?;
+    let m = &n.motion;
+    let h0 = positive("motion.loop_height_mm", m.loop_height_mm)?;
+    let lift = positive("motion.lift_mm", m.lift_mm)?;
+    let tip_speed = positive("motion.tip_speed_mm_s", m.tip_speed_mm_s)?;
+    let approach = m.transfer_speed_mm_s;
+
+    let mut seq = Sequence::new(Procedure::UshapeObject);
+    seq.builds_on = Some(names::ROD_TOOL.into());
+    seq.say("ushape-object: coaxial object on the flange");
+    seq.request_then(
+        format!(
+            "START ushape-object {} {}",
+            names::DRILL_TOOL,
+            names::ROD_TOOL
+        ),
+        "RUN",
+    );
+    seq.request("NOM MOUNT flange");
+    let c1 = flange_with_axis_point_at(&crossing, &tip, &dir, h0, &home);
+    let l1 = seq.constant("pL1", arr(&c1), quat(&home));
+    beam_loop(&mut seq, &l1, 1, "posL1", &g, approach);
+    let l1r = set_from_pos(&mut seq, "pL1r", "posL1", RotSrc::Target(l1.clone()));
+    let lifted = seq.variable("pL2");
+    seq.push(Instr::Set {
+        target: lifted.clone(),
+        trans: TransSrc::Target(l1r.clone()),
+        rot: RotSrc::Target(l1.clone()),
+    });
+    seq.say(format!("loop 2: lifted {lift} mm"));
+    let lift_v = arr(&(g.normal * lift));
+    let start = arr(&(g.start + g.normal * lift));
+    let above = arr(&(g.start + g.normal * (lift + g.clearance)));
+    seq.move_l(Place::offs(&l1r, above), approach);
+    seq.move_l(Place::offs(&l1r, start), approach);
+    seq.push(Instr::Report(true));
+    seq.request("BEGIN LOOP 2");
+    seq.push(Instr::Circle {
+        centre: Place::offs(&l1r, lift_v),
+        start: arr(&g.start),
+        normal: arr(&g.normal),
+        speed_mm_s: g.speed,
+    });
+    seq.request_pos("END LOOP", "posL2");
+    seq.push(Instr::Report(false));
+    seq.move_l(Place::offs(&l1r, above), approach);
+    seq.request_orient("GET axis_rot", "oAxis");
+    let l3 = set_from_pos(&mut seq, "pL3", "posL1", RotSrc::Orient("oAxis".into()));
+    beam_loop(&mut seq, &l3, 3, "posL3", &g, approach);
+    let t = set_from_pos(&mut seq, "pTip1", "posL3", RotSrc::Orient("oAxis".into()));
+    seq.say("tip: lifting along the axis until both beams clear");
+    let end = arr(&(g.normal * (h0 + 4.0)));
+    let above = arr(&(g.normal * (h0 + g.clearance)));
+    seq.move_l(Place::offs(&t, above), approach);
+    seq.move_l(Place::at(&t), approach);
+    seq.push(Instr::Report(true));
+    seq.request("BEGIN TIP 1");
+    seq.move_l(Place::offs(&t, end), tip_speed);
+    seq.request_then("END TIP", "[");
+    seq.push(Instr::Report(false));
+    seq.move_l(Place::offs(&t, above), approach);
+    seq.push(Instr::Finish {
+        apply: Apply::Tool {
+            name: names::DRILL_TOOL.into(),
+            trans_key: "tframe_trans".into(),
+            rot_key: "tframe_rot".into(),
+        },
+    });
+    seq.say("ushape-object: done");
+    Ok(seq)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::sequence::build;
+
+    #[test]
+    fn loop_start_is_clear_of_both_beams() {
+        let n = SequenceNominal::default();
+        let g = loop_geom(&n, n.rod.radius_mm).expect("geom");
+        for b in n.utool.beam_dirs {
+            let b = Vec3::from(b).normalize();
+            let dist = b.cross(&g.start).norm();
+            assert!(dist > n.rod.radius_mm + 2.0, "{dist}");
+        }
+    }
+
+    #[test]
+    fn a_loop_too_small_for_the_rod_is_refused() {
+        let mut n = SequenceNominal::default();
+        n.motion.loop_radius_mm = 6.0;
+        assert!(build(Procedure::UshapeTool, &n).is_err());
+    }
+
+    #[test]
+    fn later_loops_are_centred_on_replies() {
+        let n = SequenceNominal::default();
+        let seq = build(Procedure::UshapeTool, &n).expect("builds");
+        assert!(
+            seq.instrs.iter().any(|i| matches!(i,
+            Instr::Set { target, trans: TransSrc::Pos(p), .. } if target == "pL2" && p == "posL1"))
+        );
+        let tips = seq
+            .instrs
+            .iter()
+            .filter(|i| matches!(i, Instr::Request { line, .. } if line.starts_with("BEGIN TIP")))
+            .count();
+        assert_eq!(tips, 4);
+        assert_eq!(
+            seq.reply_vars(),
+            vec![
+                ("posL1".to_string(), true),
+                ("posL2".to_string(), true),
+                ("posL3".to_string(), true),
+                ("oAxis".to_string(), false)
+            ]
+        );
+    }
+}

@@ -1,0 +1,94 @@
+//! The committed RAPID modules (`rapid/`) are exactly what `cellcal rapid generate`
+//! writes, and rapidchecker (PyPI, installed by `.ci/test`) accepts each of them.
+
+use cellcal::cli::rapid::default_nominal;
+use cellcal::rapid::generate::generate_all;
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+fn rapid_dir() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("rapid")
+}
+
+#[test]
+fn committed_modules_match_the_generator() {
+    let (nominal, source) = default_nominal();
+    let modules = generate_all(&nominal, &source).expect("generates");
+    for m in &modules {
+        let path = rapid_dir().join(&m.file_name);
+        let committed = std::fs::read_to_string(&path)
+            .unwrap_or_else(|e| panic!("{}: {e} (run `cellcal rapid generate`)", path.display()));
+        assert!(
+            committed == m.text,
+            "{} differs from the generator's output: run `cellcal rapid generate`",
+            path.display()
+        );
+    }
+    let mut on_disk: Vec<String> = std::fs::read_dir(rapid_dir())
+        .expect("rapid/ exists")
+        .filter_map(|e| e.ok())
+        .map(|e| e.file_name().to_string_lossy().into_owned())
+        .filter(|n| n.ends_with(".mod"))
+        .collect();
+    on_disk.sort();
+    let mut expected: Vec<String> = modules.iter().map(|m| m.file_name.clone()).collect();
+    expected.sort();
+    assert_eq!(on_disk, expected, "stray or missing modules in rapid/");
+}
+
+fn rapidchecker(files: &[PathBuf]) -> std::process::Output {
+    Command::new("python3")
+        .arg("-m")
+        .arg("rapidchecker")
+        .args(files)
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .output()
+        .expect("python3 runs")
+}
+
+fn rapidchecker_available() -> bool {
+    Command::new("python3")
+        .args(["-c", "import rapidchecker"])
+        .status()
+        .map(|s| s.success())
+        .unwrap_or(false)
+}
+
+#[test]
+fn rapidchecker_accepts_every_module() {
+    assert!(
+        rapidchecker_available(),
+        "rapidchecker is not installed: python3 -m pip install -r .ci/requirements.txt"
+    );
+    let files: Vec<PathBuf> = std::fs::read_dir(rapid_dir())
+        .expect("rapid/ exists")
+        .filter_map(|e| e.ok())
+        .map(|e| e.path())
+        .filter(|p| p.extension().is_some_and(|x| x == "mod"))
+        .collect();
+    assert!(
+        files.len() >= 6,
+        "expected the comm module and five procedures"
+    );
+    let out = rapidchecker(&files);
+    assert!(
+        out.status.success(),
+        "rapidchecker rejected a module:\n{}{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+}
+
+#[test]
+fn rapidchecker_rejects_a_broken_module() {
+    // The check must be able to fail: a lowercase keyword and a trailing space.
+    assert!(rapidchecker_available(), "rapidchecker is not installed");
+    let dir = tempfile::tempdir().expect("tempdir");
+    let bad = dir.path().join("Bad.mod");
+    std::fs::write(&bad, "MODULE Bad\n  proc Run() \n  ENDPROC\nENDMODULE\n").expect("writes");
+    let out = rapidchecker(&[bad]);
+    assert!(
+        !out.status.success(),
+        "rapidchecker accepted a broken module"
+    );
+}
