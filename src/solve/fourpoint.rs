@@ -1,1 +1,1067 @@
-//! Solver stub (fourpoint), filled by the core work.
+//! The four-point TCP method (report 4.3.1.4, equations 5–9) for N ≥ 3 flange poses whose
+//! tool tip touches one fixed point.
+//!
+//! Each pose `ᴮ_E T_i = (R_i, p_i)` gives equation 5, `R_i t + p_i = f`, with the TCP `t`
+//! in E and the fixed point `f` in B unknown. Three estimators share one validation and
+//! one quality report:
+//!
+//! * [`solve_pairwise`]: the report's equation 8 — all C(n,2) differences
+//!   `(R_i − R_j) t = p_j − p_i` stacked and solved by least squares (equation 9);
+//! * [`solve_one_step`]: plain least squares on `[R_i | −I] [t; f] = −p_i`. For equal
+//!   weights `Σ_{i<j}|r_i − r_j|² = n Σ|r_i − r̄|²`, so it returns the same TCP as
+//!   equation 8;
+//! * [`solve`]: starts from the one-step solution and refines it by weighted Gauss–Newton
+//!   (iteratively re-weighted generalised least squares) under a noise model of flange
+//!   position σ (mm) and orientation σθ (deg): residual `i` has covariance
+//!   `σ²I + σθ²[R_i t]× G_i [R_i t]×ᵀ`. This is where an improvement over plain least
+//!   squares can come from: when orientation noise dominates, poses whose tip lever
+//!   `R_i t` is long are trusted less along the directions that lever moves the tip.
+//!   With ≥ 5 poses it also tests each pose (studentised deleted residual) and drops a
+//!   single outlier instead of averaging it in.
+//!
+//! Every result carries the per-pose tip distances (eq. 16), their mean (17) and maximum
+//! (18), a covariance and the observability figure, the eigenvalues of `I − R̄ᵀR̄`.
+//! Input whose orientations cannot determine the TCP is refused, naming the direction.
+//!
+//! Pure: no I/O, no clock, no randomness.
+
+use crate::geometry::{Mat3, Pose, Vec3};
+use nalgebra::{Matrix6, SymmetricEigen, Vector6};
+
+/// How orientation noise enters the flange pose, for the weighting and for the bound.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum OrientationNoise {
+    /// A small rotation with independent σθ about each base axis (a rotation vector
+    /// `ω ~ N(0, σθ² I)` applied on the left: `R = exp([ω]×) R_true`). The model of a real
+    /// robot's orientation repeatability.
+    #[default]
+    Isotropic,
+    /// Independent σθ on each of RAPID's Euler ZYX angles (the report's simulation in
+    /// 5.1.4: quaternion → Euler → noise → back). The rotation-vector covariance is then
+    /// `σθ² J Jᵀ`, `J = [Rz·Ry·x̂, Rz·ŷ, ẑ]`.
+    EulerZyx,
+}
+
+/// Settings of the weighted estimator and of the refusals.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct FourPointConfig {
+    /// 1σ of the flange position noise per axis, mm (≥ 0).
+    pub sigma_position_mm: f64,
+    /// 1σ of the flange orientation noise per axis, degrees (≥ 0).
+    pub sigma_orientation_deg: f64,
+    /// A pose whose studentised deleted residual (Mahalanobis, 3 dof) exceeds this is an
+    /// outlier (only with ≥ 5 poses).
+    pub outlier_sigma: f64,
+    /// The smallest acceptable eigenvalue of `I − R̄ᵀR̄` (dimensionless, in [0, 1]).
+    /// Below it the TCP component along the eigenvector is reported unobservable.
+    pub min_observability: f64,
+    /// Gauss–Newton iteration limit.
+    pub max_iterations: usize,
+    /// How orientation noise enters (see [`OrientationNoise`]).
+    pub orientation_noise: OrientationNoise,
+}
+
+impl Default for FourPointConfig {
+    /// σ = 0.05 mm and σθ = 0.01° (a taught four-point set on an IRB 1600), outliers at 5σ,
+    /// observability ≥ 1e-3 (about 2° of spread), 50 iterations, isotropic orientation noise.
+    fn default() -> Self {
+        Self {
+            sigma_position_mm: 0.05,
+            sigma_orientation_deg: 0.01,
+            outlier_sigma: 5.0,
+            min_observability: 1e-3,
+            max_iterations: 50,
+            orientation_noise: OrientationNoise::Isotropic,
+        }
+    }
+}
+
+/// Which estimator produced a result.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Method {
+    /// Equation 8: all pairwise differences, least squares.
+    Pairwise,
+    /// Plain least squares with the fixed point unknown.
+    OneStep,
+    /// Weighted Gauss–Newton under the configured noise model.
+    Refined,
+}
+
+impl Method {
+    /// The method's name as used on the command line and in JSON.
+    pub fn name(self) -> &'static str {
+        match self {
+            Method::Pairwise => "pairwise",
+            Method::OneStep => "one-step",
+            Method::Refined => "refined",
+        }
+    }
+}
+
+/// A solved four-point set.
+#[derive(Debug, Clone, PartialEq)]
+pub struct FourPointResult {
+    /// The TCP in E, mm.
+    pub tcp: Vec3,
+    /// The fixed point in B, mm (for [`Method::Refined`] the weighted estimate, else the
+    /// mean tip, equation 15).
+    pub fixed_point: Vec3,
+    /// Each input pose's tip distance to the mean tip `P_f`, mm (equation 16), in input
+    /// order; an outlier pose's distance is included (computed with the final TCP).
+    pub per_pose_error_mm: Vec<f64>,
+    /// Mean of `per_pose_error_mm` over the poses used (equation 17).
+    pub mean_error_mm: f64,
+    /// Maximum of `per_pose_error_mm` over the poses used (equation 18).
+    pub max_error_mm: f64,
+    /// 1σ of the TCP per E axis, mm, from the covariance.
+    pub tcp_sigma_mm: Vec3,
+    /// 1σ of the fixed point per B axis, mm.
+    pub fixed_point_sigma_mm: Vec3,
+    /// The full TCP covariance, mm², in E.
+    pub tcp_covariance: Mat3,
+    /// Eigenvalues of `I − R̄ᵀR̄`, ascending (R̄ = mean rotation matrix of the poses used).
+    pub observability: [f64; 3],
+    /// The index of the pose detected as an outlier and left out, if any.
+    pub outlier: Option<usize>,
+    /// Gauss–Newton iterations taken (0 for the linear methods).
+    pub iterations: usize,
+    /// The estimator.
+    pub method: Method,
+    /// χ²/dof of the weighted residuals (for the linear methods: 1 by construction, as
+    /// their covariance is scaled by the residual itself). Far above 1 means the noise
+    /// model underestimates the data's scatter.
+    pub variance_factor: f64,
+    /// How the covariance was scaled: true when it is the a-posteriori one (noise model
+    /// shape × observed variance factor, or the residual variance for the linear methods).
+    pub covariance_from_residuals: bool,
+}
+
+/// Why a four-point set cannot be solved.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum FourPointError {
+    /// Fewer poses than the method needs.
+    #[error("four-point: {found} poses given, at least {required} needed")]
+    TooFewPoses {
+        /// Poses given.
+        found: usize,
+        /// Poses required.
+        required: usize,
+    },
+    /// A pose holds NaN or an infinite value.
+    #[error("four-point: pose {pose} field '{field}' is not a finite number")]
+    NotFinite {
+        /// 0-based pose index.
+        pose: usize,
+        /// The field (`x`, `y`, `z`, `q1`…`q4`).
+        field: &'static str,
+    },
+    /// The orientations do not determine the TCP along `direction` (in E).
+    #[error(
+        "four-point: the TCP along E direction [{:.3}, {:.3}, {:.3}] is unobservable: \
+         eigenvalue {eigenvalue:.2e} of I - R̄ᵀR̄ is below {min:.1e} (orientations identical, \
+         or rotated about one axis only; tilt about other axes)",
+        direction.x, direction.y, direction.z
+    )]
+    Unobservable {
+        /// Unit direction in E along which the TCP is not determined.
+        direction: Vec3,
+        /// The eigenvalue found.
+        eigenvalue: f64,
+        /// The configured minimum.
+        min: f64,
+    },
+    /// A configuration value is out of range.
+    #[error("four-point: config '{field}' = {value} is invalid ({reason})")]
+    InvalidConfig {
+        /// The field name.
+        field: &'static str,
+        /// The value given.
+        value: f64,
+        /// What it must be.
+        reason: &'static str,
+    },
+    /// The numbers overflowed or the normal equations became singular.
+    #[error("four-point: numerical failure in {stage} (input magnitudes too large or degenerate)")]
+    Numerical {
+        /// Where it happened.
+        stage: &'static str,
+    },
+    /// Gauss–Newton did not settle within the iteration limit.
+    #[error("four-point: weighted refinement did not converge in {iterations} iterations (last step {last_step_mm:.3e} mm)")]
+    NotConverged {
+        /// Iterations run.
+        iterations: usize,
+        /// The last TCP step, mm.
+        last_step_mm: f64,
+    },
+}
+
+/// Poses the method needs at least.
+pub const MIN_POSES: usize = 3;
+/// Poses needed before outlier detection runs.
+pub const MIN_POSES_FOR_OUTLIER: usize = 5;
+/// Gauss–Newton stops when the TCP moves less than this, mm.
+const CONVERGENCE_MM: f64 = 1e-9;
+
+/// The weighted estimator: one-step least squares, then Gauss–Newton under `cfg`'s noise
+/// model, then (n ≥ 5) outlier rejection. With `sigma_orientation_deg == 0` the weights
+/// are constant and the answer equals [`solve_one_step`]'s.
+pub fn solve(flange: &[Pose], cfg: &FourPointConfig) -> Result<FourPointResult, FourPointError> {
+    validate_config(cfg)?;
+    let poses = Prepared::new(flange)?;
+    let all: Vec<usize> = (0..poses.len()).collect();
+    let start = linear_fit(&poses, &all, cfg.min_observability)?;
+    let fit = refine(&poses, &all, &start, cfg)?;
+    let outlier = if poses.len() >= MIN_POSES_FOR_OUTLIER {
+        find_outlier(&poses, &fit, cfg)?
+    } else {
+        None
+    };
+    let Some((bad, fit)) = outlier else {
+        return Ok(report(&poses, &all, &fit, Method::Refined, None));
+    };
+    let used: Vec<usize> = all.into_iter().filter(|i| *i != bad).collect();
+    Ok(report(&poses, &used, &fit, Method::Refined, Some(bad)))
+}
+
+/// Plain least squares, fixed point unknown: `[R_i | −I] [t; f] = −p_i`, solved in closed
+/// form through `n (I − R̄ᵀR̄) t = −Σ (R_i − R̄)ᵀ (p_i − p̄)`, `f = R̄ t + p̄`.
+pub fn solve_one_step(flange: &[Pose]) -> Result<FourPointResult, FourPointError> {
+    let poses = Prepared::new(flange)?;
+    let all: Vec<usize> = (0..poses.len()).collect();
+    let fit = linear_fit(&poses, &all, FourPointConfig::default().min_observability)?;
+    Ok(report(&poses, &all, &fit, Method::OneStep, None))
+}
+
+/// The report's equation 8: stack `(R_i − R_j) t = p_j − p_i` for all `i < j` and solve by
+/// least squares (equation 9, here by SVD rather than the normal equations); the fixed
+/// point is the mean tip (equation 15).
+pub fn solve_pairwise(flange: &[Pose]) -> Result<FourPointResult, FourPointError> {
+    let poses = Prepared::new(flange)?;
+    let all: Vec<usize> = (0..poses.len()).collect();
+    let min_obs = FourPointConfig::default().min_observability;
+    let (eigen, _) = observability(&poses, &all, min_obs)?;
+    let n = poses.len();
+    let rows = 3 * n * (n - 1) / 2;
+    let mut a = nalgebra::DMatrix::<f64>::zeros(rows, 3);
+    let mut b = nalgebra::DVector::<f64>::zeros(rows);
+    let mut row = 0;
+    for i in 0..n {
+        for j in (i + 1)..n {
+            let d = poses.rot[i] - poses.rot[j];
+            let rhs = poses.pos[j] - poses.pos[i];
+            a.view_mut((row, 0), (3, 3)).copy_from(&d);
+            b.rows_mut(row, 3).copy_from(&rhs);
+            row += 3;
+        }
+    }
+    let svd = a.svd(true, true);
+    let x = svd
+        .solve(&b, 1e-12)
+        .map_err(|_| FourPointError::Numerical {
+            stage: "pairwise SVD",
+        })?;
+    let tcp = Vec3::new(x[0], x[1], x[2]);
+    let fit = linear_fit_from_tcp(&poses, &all, tcp, eigen);
+    Ok(report(&poses, &all, &fit, Method::Pairwise, None))
+}
+
+/// The Fisher information of `(t, f)` (6×6, t first) for poses `flange` with true TCP
+/// `tcp` under `cfg`'s noise model. Its inverse is the Cramér–Rao bound.
+pub fn fisher_information(
+    flange: &[Pose],
+    tcp: &Vec3,
+    cfg: &FourPointConfig,
+) -> Result<Matrix6<f64>, FourPointError> {
+    validate_config(cfg)?;
+    let poses = Prepared::new(flange)?;
+    let all: Vec<usize> = (0..poses.len()).collect();
+    let (normal, _) = weighted_normal(&poses, &all, tcp, cfg)?;
+    Ok(normal)
+}
+
+/// The Cramér–Rao bound on the TCP covariance (mm², in E) for these poses, true TCP and
+/// noise model: the top-left 3×3 block of the inverse Fisher information.
+pub fn tcp_cramer_rao(
+    flange: &[Pose],
+    tcp: &Vec3,
+    cfg: &FourPointConfig,
+) -> Result<Mat3, FourPointError> {
+    let info = fisher_information(flange, tcp, cfg)?;
+    let cov = info
+        .cholesky()
+        .ok_or(FourPointError::Numerical {
+            stage: "Fisher information",
+        })?
+        .inverse();
+    Ok(cov.fixed_view::<3, 3>(0, 0).into_owned())
+}
+
+/// The TCP covariance per unit flange-position variance (σ = 1 mm, exact rotations) for
+/// these orientations: `(n (I − R̄ᵀR̄))⁻¹`. Its trace's square root is the predicted rms TCP
+/// error per mm of position noise. Refused when the orientations leave a direction
+/// unobservable (eigenvalue below `min_observability`).
+pub fn position_noise_covariance(
+    rotations: &[Mat3],
+    min_observability: f64,
+) -> Result<Mat3, FourPointError> {
+    if rotations.len() < MIN_POSES {
+        return Err(FourPointError::TooFewPoses {
+            found: rotations.len(),
+            required: MIN_POSES,
+        });
+    }
+    let n = rotations.len() as f64;
+    let mean = rotations.iter().fold(Mat3::zeros(), |acc, r| acc + r) / n;
+    let m = Mat3::identity() - mean.transpose() * mean;
+    let (values, vectors) = sym_eigen3(&m).ok_or(FourPointError::Numerical {
+        stage: "observability",
+    })?;
+    check_observable(&values, &vectors, min_observability)?;
+    let inv = vectors * Mat3::from_diagonal(&values.map(|v| 1.0 / (n * v))) * vectors.transpose();
+    Ok(inv)
+}
+
+fn validate_config(cfg: &FourPointConfig) -> Result<(), FourPointError> {
+    let checks: [(&'static str, f64, bool, &'static str); 4] = [
+        (
+            "sigma_position_mm",
+            cfg.sigma_position_mm,
+            cfg.sigma_position_mm >= 0.0 && cfg.sigma_position_mm.is_finite(),
+            "a finite number >= 0",
+        ),
+        (
+            "sigma_orientation_deg",
+            cfg.sigma_orientation_deg,
+            cfg.sigma_orientation_deg >= 0.0 && cfg.sigma_orientation_deg < 90.0,
+            "a number in [0, 90)",
+        ),
+        (
+            "outlier_sigma",
+            cfg.outlier_sigma,
+            cfg.outlier_sigma > 0.0,
+            "a number > 0 (infinity disables outlier rejection)",
+        ),
+        (
+            "min_observability",
+            cfg.min_observability,
+            (0.0..1.0).contains(&cfg.min_observability),
+            "a number in [0, 1)",
+        ),
+    ];
+    for (field, value, ok, reason) in checks {
+        if !ok {
+            return Err(FourPointError::InvalidConfig {
+                field,
+                value,
+                reason,
+            });
+        }
+    }
+    if cfg.sigma_position_mm == 0.0 && cfg.sigma_orientation_deg == 0.0 {
+        return Err(FourPointError::InvalidConfig {
+            field: "sigma_position_mm",
+            value: 0.0,
+            reason: "position and orientation noise cannot both be 0",
+        });
+    }
+    Ok(())
+}
+
+/// The poses as rotation matrices and positions, checked finite.
+struct Prepared {
+    rot: Vec<Mat3>,
+    pos: Vec<Vec3>,
+}
+
+impl Prepared {
+    fn new(flange: &[Pose]) -> Result<Self, FourPointError> {
+        if flange.len() < MIN_POSES {
+            return Err(FourPointError::TooFewPoses {
+                found: flange.len(),
+                required: MIN_POSES,
+            });
+        }
+        for (pose, p) in flange.iter().enumerate() {
+            for (v, field) in p.trans.iter().zip(["x", "y", "z"]) {
+                if !v.is_finite() {
+                    return Err(FourPointError::NotFinite { pose, field });
+                }
+            }
+            let q = p.rot.quaternion();
+            for (v, field) in [q.w, q.i, q.j, q.k].iter().zip(["q1", "q2", "q3", "q4"]) {
+                if !v.is_finite() {
+                    return Err(FourPointError::NotFinite { pose, field });
+                }
+            }
+        }
+        Ok(Self {
+            rot: flange.iter().map(Pose::matrix).collect(),
+            pos: flange.iter().map(|p| p.trans).collect(),
+        })
+    }
+
+    fn len(&self) -> usize {
+        self.rot.len()
+    }
+}
+
+/// An estimate of `(t, f)` with its covariance.
+#[derive(Debug, Clone)]
+struct Fit {
+    tcp: Vec3,
+    fixed_point: Vec3,
+    /// 6×6 covariance of `(t, f)`, already scaled as reported.
+    covariance: Matrix6<f64>,
+    observability: Vec3,
+    iterations: usize,
+    variance_factor: f64,
+}
+
+/// Symmetric 3×3 eigen-decomposition, ascending, or `None` on non-finite input.
+fn sym_eigen3(m: &Mat3) -> Option<(Vec3, Mat3)> {
+    if !m.iter().all(|v| v.is_finite()) {
+        return None;
+    }
+    let eig = SymmetricEigen::try_new(*m, 1e-15, 500)?;
+    let mut idx = [0usize, 1, 2];
+    idx.sort_by(|a, b| eig.eigenvalues[*a].total_cmp(&eig.eigenvalues[*b]));
+    let values = Vec3::new(
+        eig.eigenvalues[idx[0]],
+        eig.eigenvalues[idx[1]],
+        eig.eigenvalues[idx[2]],
+    );
+    let vectors = Mat3::from_columns(&[
+        eig.eigenvectors.column(idx[0]).into_owned(),
+        eig.eigenvectors.column(idx[1]).into_owned(),
+        eig.eigenvectors.column(idx[2]).into_owned(),
+    ]);
+    Some((values, vectors))
+}
+
+fn check_observable(values: &Vec3, vectors: &Mat3, min: f64) -> Result<(), FourPointError> {
+    if values.x < min {
+        let mut direction: Vec3 = vectors.column(0).into_owned();
+        // A fixed sign so the message is repeatable: largest component positive.
+        let largest =
+            direction
+                .iter()
+                .copied()
+                .fold(0.0f64, |a, c| if c.abs() > a.abs() { c } else { a });
+        if largest < 0.0 {
+            direction = -direction;
+        }
+        return Err(FourPointError::Unobservable {
+            direction,
+            eigenvalue: values.x.max(0.0),
+            min,
+        });
+    }
+    Ok(())
+}
+
+/// The eigen-decomposition of `Σ(R_i − R̄)ᵀ(R_i − R̄) = n(I − R̄ᵀR̄)` over `used`, checked
+/// against `min`. Returns (eigenvalues of `I − R̄ᵀR̄`, and the decomposition of the sum).
+fn observability(
+    poses: &Prepared,
+    used: &[usize],
+    min: f64,
+) -> Result<(Vec3, (Vec3, Mat3)), FourPointError> {
+    let n = used.len() as f64;
+    let mean = used
+        .iter()
+        .fold(Mat3::zeros(), |acc, &i| acc + poses.rot[i])
+        / n;
+    let sum = used.iter().fold(Mat3::zeros(), |acc, &i| {
+        let d = poses.rot[i] - mean;
+        acc + d.transpose() * d
+    });
+    let (values, vectors) = sym_eigen3(&sum).ok_or(FourPointError::Numerical {
+        stage: "observability",
+    })?;
+    let normalised = values / n;
+    check_observable(&normalised, &vectors, min)?;
+    Ok((normalised, (values, vectors)))
+}
+
+/// One-step least squares over the poses `used`.
+fn linear_fit(poses: &Prepared, used: &[usize], min_obs: f64) -> Result<Fit, FourPointError> {
+    let (eigen, (values, vectors)) = observability(poses, used, min_obs)?;
+    let n = used.len() as f64;
+    let mean_r = used
+        .iter()
+        .fold(Mat3::zeros(), |acc, &i| acc + poses.rot[i])
+        / n;
+    let mean_p = used
+        .iter()
+        .fold(Vec3::zeros(), |acc, &i| acc + poses.pos[i])
+        / n;
+    let rhs = used.iter().fold(Vec3::zeros(), |acc, &i| {
+        acc - (poses.rot[i] - mean_r).transpose() * (poses.pos[i] - mean_p)
+    });
+    let inv = vectors * Mat3::from_diagonal(&values.map(|v| 1.0 / v)) * vectors.transpose();
+    let tcp = inv * rhs;
+    if !tcp.iter().all(|v| v.is_finite()) {
+        return Err(FourPointError::Numerical {
+            stage: "least squares",
+        });
+    }
+    Ok(linear_fit_from_tcp(poses, used, tcp, eigen))
+}
+
+/// The linear methods' fixed point (mean tip) and a-posteriori covariance for a TCP:
+/// `σ̂² = Σ|r_i|²/(3n − 6)`, `Cov(t) = σ̂² (Σ(R_i − R̄)ᵀ(R_i − R̄))⁻¹`,
+/// `Cov(f) = σ̂²/n I + R̄ Cov(t) R̄ᵀ`.
+fn linear_fit_from_tcp(poses: &Prepared, used: &[usize], tcp: Vec3, eigen: Vec3) -> Fit {
+    let n = used.len() as f64;
+    let mean_r = used
+        .iter()
+        .fold(Mat3::zeros(), |acc, &i| acc + poses.rot[i])
+        / n;
+    let mean_p = used
+        .iter()
+        .fold(Vec3::zeros(), |acc, &i| acc + poses.pos[i])
+        / n;
+    let fixed_point = mean_r * tcp + mean_p;
+    let rss: f64 = used
+        .iter()
+        .map(|&i| (poses.rot[i] * tcp + poses.pos[i] - fixed_point).norm_squared())
+        .sum();
+    let dof = 3.0 * n - 6.0;
+    let s2 = rss / dof;
+    let a = used.iter().fold(Mat3::zeros(), |acc, &i| {
+        let d = poses.rot[i] - mean_r;
+        acc + d.transpose() * d
+    });
+    let cov_t = a
+        .try_inverse()
+        .unwrap_or_else(|| Mat3::from_element(f64::NAN))
+        * s2;
+    let cov_f = Mat3::identity() * (s2 / n) + mean_r * cov_t * mean_r.transpose();
+    let mut covariance = Matrix6::zeros();
+    covariance.fixed_view_mut::<3, 3>(0, 0).copy_from(&cov_t);
+    covariance.fixed_view_mut::<3, 3>(3, 3).copy_from(&cov_f);
+    let cross = cov_t * mean_r.transpose();
+    covariance.fixed_view_mut::<3, 3>(0, 3).copy_from(&cross);
+    covariance
+        .fixed_view_mut::<3, 3>(3, 0)
+        .copy_from(&cross.transpose());
+    Fit {
+        tcp,
+        fixed_point,
+        covariance,
+        observability: eigen,
+        iterations: 0,
+        variance_factor: 1.0,
+    }
+}
+
+fn skew(v: &Vec3) -> Mat3 {
+    Mat3::new(0.0, -v.z, v.y, v.z, 0.0, -v.x, -v.y, v.x, 0.0)
+}
+
+/// The rotation-vector covariance shape `G` (per unit σθ², rad²) of pose `r`.
+fn orientation_shape(r: &Mat3, model: OrientationNoise) -> Mat3 {
+    match model {
+        OrientationNoise::Isotropic => Mat3::identity(),
+        OrientationNoise::EulerZyx => {
+            let rot = crate::geometry::rot_from_matrix(r);
+            let (z, y, _) = crate::geometry::euler_zyx_deg(&rot);
+            let rz = nalgebra::Rotation3::from_axis_angle(&Vec3::z_axis(), z.to_radians());
+            let ry = nalgebra::Rotation3::from_axis_angle(&Vec3::y_axis(), y.to_radians());
+            let j = Mat3::from_columns(&[rz * (ry * Vec3::x()), rz * Vec3::y(), Vec3::z()]);
+            j * j.transpose()
+        }
+    }
+}
+
+/// The covariance of residual `R t + p − f` for a pose with rotation `r` under `cfg`.
+/// A floor of (1e-6 mm)² plus 1e-6 of the lever's angular variance keeps it invertible
+/// when the position noise is 0 (the lever direction itself is then noise-free).
+fn residual_covariance(r: &Mat3, tcp: &Vec3, cfg: &FourPointConfig) -> Mat3 {
+    let lever = r * tcp;
+    let s_theta = cfg.sigma_orientation_deg.to_radians();
+    let k = skew(&lever);
+    let angular = k * orientation_shape(r, cfg.orientation_noise) * k.transpose() * s_theta.powi(2);
+    let floor = 1e-12 + 1e-6 * (s_theta * lever.norm()).powi(2);
+    Mat3::identity() * (cfg.sigma_position_mm.powi(2) + floor) + angular
+}
+
+/// The weighted normal matrix `Σ JᵢᵀWᵢJᵢ` and right side `Σ JᵢᵀWᵢ(−pᵢ)`, `Jᵢ = [Rᵢ | −I]`,
+/// with weights evaluated at `tcp`.
+fn weighted_normal(
+    poses: &Prepared,
+    used: &[usize],
+    tcp: &Vec3,
+    cfg: &FourPointConfig,
+) -> Result<(Matrix6<f64>, Vector6<f64>), FourPointError> {
+    let mut normal = Matrix6::zeros();
+    let mut rhs = Vector6::zeros();
+    for &i in used {
+        let r = &poses.rot[i];
+        let w = residual_covariance(r, tcp, cfg)
+            .cholesky()
+            .ok_or(FourPointError::Numerical {
+                stage: "residual covariance",
+            })?
+            .inverse();
+        let rtw = r.transpose() * w;
+        let p = &poses.pos[i];
+        let mut tl = normal.fixed_view_mut::<3, 3>(0, 0);
+        tl += rtw * r;
+        let mut tr = normal.fixed_view_mut::<3, 3>(0, 3);
+        tr -= rtw;
+        let mut bl = normal.fixed_view_mut::<3, 3>(3, 0);
+        bl -= w * r;
+        let mut br = normal.fixed_view_mut::<3, 3>(3, 3);
+        br += w;
+        let mut top = rhs.fixed_rows_mut::<3>(0);
+        top -= rtw * p;
+        let mut bottom = rhs.fixed_rows_mut::<3>(3);
+        bottom += w * p;
+    }
+    if !normal.iter().chain(rhs.iter()).all(|v| v.is_finite()) {
+        return Err(FourPointError::Numerical {
+            stage: "weighted normal equations",
+        });
+    }
+    Ok((normal, rhs))
+}
+
+/// Gauss–Newton (re-weighted GLS) over `used`, starting at `start`.
+fn refine(
+    poses: &Prepared,
+    used: &[usize],
+    start: &Fit,
+    cfg: &FourPointConfig,
+) -> Result<Fit, FourPointError> {
+    let mut tcp = start.tcp;
+    let mut last_step = f64::INFINITY;
+    let mut iterations = 0;
+    let mut solution = None;
+    while iterations < cfg.max_iterations.max(1) {
+        iterations += 1;
+        let (normal, rhs) = weighted_normal(poses, used, &tcp, cfg)?;
+        let chol = normal.cholesky().ok_or(FourPointError::Numerical {
+            stage: "weighted normal equations",
+        })?;
+        let x = chol.solve(&rhs);
+        let new_tcp = Vec3::new(x[0], x[1], x[2]);
+        last_step = (new_tcp - tcp).norm();
+        tcp = new_tcp;
+        solution = Some((x, chol.inverse()));
+        if last_step < CONVERGENCE_MM || cfg.sigma_orientation_deg == 0.0 {
+            break;
+        }
+    }
+    let Some((x, inv)) = solution else {
+        return Err(FourPointError::Numerical {
+            stage: "refinement",
+        });
+    };
+    if last_step >= CONVERGENCE_MM && cfg.sigma_orientation_deg != 0.0 {
+        return Err(FourPointError::NotConverged {
+            iterations,
+            last_step_mm: last_step,
+        });
+    }
+    let fixed_point = Vec3::new(x[3], x[4], x[5]);
+    let chi2: f64 = used
+        .iter()
+        .map(|&i| {
+            let r = poses.rot[i] * tcp + poses.pos[i] - fixed_point;
+            let c = residual_covariance(&poses.rot[i], &tcp, cfg);
+            c.cholesky()
+                .map(|ch| r.dot(&ch.solve(&r)))
+                .unwrap_or(f64::NAN)
+        })
+        .sum();
+    let dof = 3.0 * used.len() as f64 - 6.0;
+    let variance_factor = chi2 / dof;
+    if !variance_factor.is_finite() {
+        return Err(FourPointError::Numerical {
+            stage: "weighted residuals",
+        });
+    }
+    Ok(Fit {
+        tcp,
+        fixed_point,
+        covariance: inv * variance_factor,
+        observability: start.observability,
+        iterations,
+        variance_factor,
+    })
+}
+
+/// Tests each pose of `fit` by its studentised deleted residual. If the worst exceeds
+/// `outlier_sigma` and the fit without it is consistent (no remaining pose above it),
+/// returns that pose and the refit; otherwise `None`.
+fn find_outlier(
+    poses: &Prepared,
+    fit: &Fit,
+    cfg: &FourPointConfig,
+) -> Result<Option<(usize, Fit)>, FourPointError> {
+    let all: Vec<usize> = (0..poses.len()).collect();
+    let scores = deleted_residuals(poses, &all, fit, cfg)?;
+    let Some((worst, score)) = scores
+        .iter()
+        .copied()
+        .enumerate()
+        .max_by(|a, b| a.1.total_cmp(&b.1))
+    else {
+        return Ok(None);
+    };
+    if score <= cfg.outlier_sigma {
+        return Ok(None);
+    }
+    let used: Vec<usize> = all.into_iter().filter(|i| *i != worst).collect();
+    let Ok(start) = linear_fit(poses, &used, cfg.min_observability) else {
+        return Ok(None);
+    };
+    let refit = refine(poses, &used, &start, cfg)?;
+    let rest = deleted_residuals(poses, &used, &refit, cfg)?;
+    if rest.iter().any(|s| *s > cfg.outlier_sigma) {
+        return Ok(None);
+    }
+    Ok(Some((worst, refit)))
+}
+
+/// For each pose in `used`: `sqrt(ẽᵀ (I − H)⁻¹ ẽ)` with `ẽ` the whitened residual and `H`
+/// its 3×3 leverage block, i.e. the Mahalanobis distance of the pose from the fit made
+/// without it, in units of the a-priori noise model.
+fn deleted_residuals(
+    poses: &Prepared,
+    used: &[usize],
+    fit: &Fit,
+    cfg: &FourPointConfig,
+) -> Result<Vec<f64>, FourPointError> {
+    let (normal, _) = weighted_normal(poses, used, &fit.tcp, cfg)?;
+    let inv = normal
+        .cholesky()
+        .ok_or(FourPointError::Numerical {
+            stage: "outlier test",
+        })?
+        .inverse();
+    let mut out = Vec::with_capacity(used.len());
+    for &i in used {
+        let r = &poses.rot[i];
+        let e = r * fit.tcp + poses.pos[i] - fit.fixed_point;
+        let c = residual_covariance(r, &fit.tcp, cfg);
+        // Prediction-error covariance of pose i from the others: C + J N⁻¹ Jᵀ scaled by
+        // 1/(1 − h) in whitened form; equivalently C − J N⁻¹ Jᵀ for the in-sample residual.
+        let mut j = nalgebra::Matrix3x6::<f64>::zeros();
+        j.fixed_view_mut::<3, 3>(0, 0).copy_from(r);
+        j.fixed_view_mut::<3, 3>(0, 3)
+            .copy_from(&(-Mat3::identity()));
+        let residual_cov = c - j * inv * j.transpose();
+        let score = residual_cov
+            .cholesky()
+            .map(|ch| e.dot(&ch.solve(&e)).max(0.0).sqrt())
+            .unwrap_or(f64::INFINITY);
+        out.push(score);
+    }
+    Ok(out)
+}
+
+/// Builds the public result: tip distances to the mean tip over `used` (eqs. 15–18).
+fn report(
+    poses: &Prepared,
+    used: &[usize],
+    fit: &Fit,
+    method: Method,
+    outlier: Option<usize>,
+) -> FourPointResult {
+    let tips: Vec<Vec3> = (0..poses.len())
+        .map(|i| poses.rot[i] * fit.tcp + poses.pos[i])
+        .collect();
+    let n = used.len() as f64;
+    let mean_tip = used.iter().fold(Vec3::zeros(), |acc, &i| acc + tips[i]) / n;
+    let per_pose_error_mm: Vec<f64> = tips.iter().map(|q| (q - mean_tip).norm()).collect();
+    let used_errors = used.iter().map(|&i| per_pose_error_mm[i]);
+    let mean_error_mm = used_errors.clone().sum::<f64>() / n;
+    let max_error_mm = used_errors.fold(0.0, f64::max);
+    let tcp_covariance: Mat3 = fit.covariance.fixed_view::<3, 3>(0, 0).into_owned();
+    let fp_cov: Mat3 = fit.covariance.fixed_view::<3, 3>(3, 3).into_owned();
+    FourPointResult {
+        tcp: fit.tcp,
+        fixed_point: fit.fixed_point,
+        per_pose_error_mm,
+        mean_error_mm,
+        max_error_mm,
+        tcp_sigma_mm: tcp_covariance.diagonal().map(|v| v.max(0.0).sqrt()),
+        fixed_point_sigma_mm: fp_cov.diagonal().map(|v| v.max(0.0).sqrt()),
+        tcp_covariance,
+        observability: [
+            fit.observability.x,
+            fit.observability.y,
+            fit.observability.z,
+        ],
+        outlier,
+        iterations: fit.iterations,
+        method,
+        variance_factor: fit.variance_factor,
+        covariance_from_residuals: true,
+    }
+}
+
+/// The four poses of the report's Table 5 (built from TCP [10, −20, 40]), as flange poses.
+pub fn table5_poses() -> Vec<Pose> {
+    const TABLE5: [([f64; 3], [f64; 4]); 4] = [
+        (
+            [882.012, -548.926, 727.000],
+            [0.552115, 0.551683, -0.543629, -0.308678],
+        ),
+        (
+            [889.155, -556.921, 723.499],
+            [0.500194, 0.645727, -0.252489, -0.518741],
+        ),
+        (
+            [869.674, -558.681, 742.269],
+            [0.386907, 0.832488, -0.248404, -0.309132],
+        ),
+        (
+            [848.732, -537.252, 730.856],
+            [0.448262, 0.679156, -0.577429, 0.066217],
+        ),
+    ];
+    TABLE5
+        .iter()
+        .filter_map(|(t, q)| Pose::from_abb(*t, *q).ok())
+        .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::geometry::{rot_from_euler_zyx_deg, Rot};
+    use proptest::prelude::*;
+
+    const TABLE5_TCP: [f64; 3] = [10.0, -20.0, 40.0];
+
+    fn poses_touching(fixed: Vec3, tcp: Vec3, rots: &[Rot]) -> Vec<Pose> {
+        rots.iter()
+            .map(|r| Pose::new(fixed - r * tcp, *r))
+            .collect()
+    }
+
+    fn tilted_rots() -> Vec<Rot> {
+        vec![
+            rot_from_euler_zyx_deg(0.0, 180.0, 0.0),
+            rot_from_euler_zyx_deg(20.0, 165.0, 10.0),
+            rot_from_euler_zyx_deg(-25.0, 170.0, -15.0),
+            rot_from_euler_zyx_deg(10.0, 195.0, 20.0),
+            rot_from_euler_zyx_deg(40.0, 180.0, -10.0),
+            rot_from_euler_zyx_deg(-40.0, 185.0, 5.0),
+        ]
+    }
+
+    #[test]
+    fn table5_gives_the_tcp_back() {
+        let poses = table5_poses();
+        assert_eq!(poses.len(), 4);
+        for res in [
+            solve_one_step(&poses).unwrap(),
+            solve_pairwise(&poses).unwrap(),
+            solve(&poses, &FourPointConfig::default()).unwrap(),
+        ] {
+            let err = (res.tcp - Vec3::from(TABLE5_TCP)).norm();
+            assert!(
+                err < 0.005,
+                "{:?}: tcp {:?} off by {err}",
+                res.method,
+                res.tcp
+            );
+            let fp = Vec3::new(851.74, -573.29, 702.71);
+            assert!(
+                (res.fixed_point - fp).norm() < 0.02,
+                "{:?}",
+                res.fixed_point
+            );
+            assert!(res.mean_error_mm < 0.005);
+        }
+    }
+
+    #[test]
+    fn pairwise_equals_one_step() {
+        let mut poses = table5_poses();
+        poses[1].trans += Vec3::new(0.3, -0.2, 0.1);
+        let a = solve_one_step(&poses).unwrap();
+        let b = solve_pairwise(&poses).unwrap();
+        assert!((a.tcp - b.tcp).norm() < 1e-9, "{:?} vs {:?}", a.tcp, b.tcp);
+        assert!((a.mean_error_mm - b.mean_error_mm).abs() < 1e-9);
+    }
+
+    #[test]
+    fn refined_equals_one_step_without_orientation_noise() {
+        let mut poses = table5_poses();
+        poses[2].trans += Vec3::new(0.1, 0.2, -0.1);
+        let cfg = FourPointConfig {
+            sigma_orientation_deg: 0.0,
+            ..FourPointConfig::default()
+        };
+        let a = solve(&poses, &cfg).unwrap();
+        let b = solve_one_step(&poses).unwrap();
+        assert!((a.tcp - b.tcp).norm() < 1e-9);
+        assert!((a.fixed_point - b.fixed_point).norm() < 1e-9);
+    }
+
+    #[test]
+    fn identical_orientations_are_refused() {
+        let r = rot_from_euler_zyx_deg(10.0, 170.0, 0.0);
+        let poses = poses_touching(
+            Vec3::new(800.0, 0.0, 500.0),
+            Vec3::z() * 100.0,
+            &[r, r, r, r],
+        );
+        for res in [
+            solve_one_step(&poses),
+            solve_pairwise(&poses),
+            solve(&poses, &FourPointConfig::default()),
+        ] {
+            assert!(
+                matches!(res, Err(FourPointError::Unobservable { .. })),
+                "{res:?}"
+            );
+        }
+    }
+
+    #[test]
+    fn rotation_about_one_axis_names_that_axis() {
+        // Rotations about the flange's own z axis: the TCP's z component is unobservable.
+        let base = rot_from_euler_zyx_deg(0.0, 180.0, 0.0);
+        let rots: Vec<Rot> = [0.0, 30.0, 60.0, 90.0]
+            .iter()
+            .map(|a| base * rot_from_euler_zyx_deg(*a, 0.0, 0.0))
+            .collect();
+        let poses = poses_touching(
+            Vec3::new(800.0, 0.0, 500.0),
+            Vec3::new(5.0, 1.0, 100.0),
+            &rots,
+        );
+        match solve(&poses, &FourPointConfig::default()) {
+            Err(FourPointError::Unobservable { direction, .. }) => {
+                assert!((direction - Vec3::z()).norm() < 1e-6, "{direction:?}");
+            }
+            other => panic!("expected Unobservable, got {other:?}"),
+        }
+    }
+
+    #[test]
+    fn too_few_poses_and_nan_are_refused() {
+        let poses = table5_poses();
+        assert!(matches!(
+            solve(&poses[..2], &FourPointConfig::default()),
+            Err(FourPointError::TooFewPoses {
+                found: 2,
+                required: 3
+            })
+        ));
+        let mut bad = poses.clone();
+        bad[3].trans.y = f64::NAN;
+        assert_eq!(
+            solve_one_step(&bad),
+            Err(FourPointError::NotFinite {
+                pose: 3,
+                field: "y"
+            })
+        );
+    }
+
+    #[test]
+    fn bad_config_is_refused() {
+        let cfg = FourPointConfig {
+            sigma_position_mm: -1.0,
+            ..FourPointConfig::default()
+        };
+        assert!(matches!(
+            solve(&table5_poses(), &cfg),
+            Err(FourPointError::InvalidConfig {
+                field: "sigma_position_mm",
+                ..
+            })
+        ));
+    }
+
+    #[test]
+    fn three_poses_suffice() {
+        let poses = table5_poses();
+        let res = solve_one_step(&poses[..3]).unwrap();
+        assert!((res.tcp - Vec3::from(TABLE5_TCP)).norm() < 0.01);
+    }
+
+    #[test]
+    fn detects_a_gross_outlier() {
+        let tcp = Vec3::new(2.0, -3.0, 150.0);
+        let mut poses = poses_touching(Vec3::new(900.0, 100.0, 400.0), tcp, &tilted_rots());
+        // Small deterministic scatter, then one pose 2 mm off.
+        let jitter = [0.01, -0.02, 0.015, -0.01, 0.02, -0.015];
+        for (p, j) in poses.iter_mut().zip(jitter) {
+            p.trans += Vec3::new(j, -j, 0.5 * j);
+        }
+        poses[3].trans += Vec3::new(2.0, 0.0, 0.0);
+        let cfg = FourPointConfig {
+            sigma_position_mm: 0.02,
+            sigma_orientation_deg: 0.001,
+            ..FourPointConfig::default()
+        };
+        let res = solve(&poses, &cfg).unwrap();
+        assert_eq!(res.outlier, Some(3));
+        assert!((res.tcp - tcp).norm() < 0.2, "{:?}", res.tcp);
+        let plain = solve_one_step(&poses).unwrap();
+        assert!((plain.tcp - tcp).norm() > (res.tcp - tcp).norm());
+    }
+
+    #[test]
+    fn no_outlier_in_clean_data() {
+        let tcp = Vec3::new(2.0, -3.0, 150.0);
+        let mut poses = poses_touching(Vec3::new(900.0, 100.0, 400.0), tcp, &tilted_rots());
+        let jitter = [0.01, -0.02, 0.015, -0.01, 0.02, -0.015];
+        for (p, j) in poses.iter_mut().zip(jitter) {
+            p.trans += Vec3::new(j, -j, 0.5 * j);
+        }
+        let cfg = FourPointConfig {
+            sigma_position_mm: 0.02,
+            sigma_orientation_deg: 0.001,
+            ..FourPointConfig::default()
+        };
+        assert_eq!(solve(&poses, &cfg).unwrap().outlier, None);
+    }
+
+    #[test]
+    fn planner_prediction_for_table5_is_2_21_sigma() {
+        let rots: Vec<Mat3> = table5_poses().iter().map(Pose::matrix).collect();
+        let cov = position_noise_covariance(&rots, 1e-3).unwrap();
+        let rms = cov.trace().sqrt();
+        assert!((rms - 2.21).abs() < 0.01, "rms {rms}");
+    }
+
+    fn finite_pose() -> impl Strategy<Value = Pose> {
+        (
+            proptest::array::uniform3(-2000.0..2000.0f64),
+            proptest::array::uniform3(-180.0..180.0f64),
+        )
+            .prop_map(|(t, e)| Pose::new(Vec3::from(t), rot_from_euler_zyx_deg(e[0], e[1], e[2])))
+    }
+
+    proptest! {
+        #[test]
+        fn no_panic_on_finite_input(poses in proptest::collection::vec(finite_pose(), 0..8)) {
+            let _ = solve(&poses, &FourPointConfig::default());
+            let _ = solve_one_step(&poses);
+            let _ = solve_pairwise(&poses);
+        }
+
+        #[test]
+        fn nan_is_an_error(poses in proptest::collection::vec(finite_pose(), 3..8), which in 0usize..8, axis in 0usize..3) {
+            let mut poses = poses;
+            let i = which % poses.len();
+            poses[i].trans[axis] = f64::NAN;
+            let is_nan_error = |r: Result<FourPointResult, FourPointError>| {
+                matches!(r, Err(FourPointError::NotFinite { pose, .. }) if pose == i)
+            };
+            prop_assert!(is_nan_error(solve(&poses, &FourPointConfig::default())));
+            prop_assert!(is_nan_error(solve_one_step(&poses)));
+            prop_assert!(is_nan_error(solve_pairwise(&poses)));
+        }
+    }
+}
