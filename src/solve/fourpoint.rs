@@ -443,11 +443,10 @@ fn check_observable(values: &Vec3, vectors: &Mat3, min: f64) -> Result<(), FourP
     if values.x < min {
         let mut direction: Vec3 = vectors.column(0).into_owned();
         // A fixed sign so the message is repeatable: largest component positive.
-        let largest =
-            direction
-                .iter()
-                .copied()
-                .fold(0.0f64, |a, c| if c.abs() > a.abs() { c } else { a });
+        let largest = direction
+            .iter()
+            .copied()
+            .fold(0.0f64, |a, c| if c.abs() > a.abs() { c } else { a });
         if largest < 0.0 {
             direction = -direction;
         }
