@@ -227,8 +227,9 @@ pub fn format_extjoint(e: &[f64; 6]) -> String {
 }
 
 /// `robtarget`: pose, confdata and extjoint, `[[…],[…],[…],[…]]`. Up to 31 + 41 + 13 + 37 + 5 =
-/// **127** characters (single-digit confdata): longer than one RAPID string, so the protocol sends it as pose and
-/// configuration separately (see docs/protocol.md).
+/// **127** characters (single-digit confdata): longer than one RAPID string (80), so a
+/// link that must fit 80 characters sends the pose ([`format_pose`], ≤ 75) and the
+/// confdata separately.
 pub fn format_robtarget(t: &RobTarget) -> String {
     format!(
         "[{},{},{},{}]",
