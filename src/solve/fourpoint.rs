@@ -200,8 +200,12 @@ pub enum FourPointError {
 pub const MIN_POSES: usize = 3;
 /// Poses needed before outlier detection runs.
 pub const MIN_POSES_FOR_OUTLIER: usize = 5;
-/// Gauss–Newton stops when the TCP moves less than this, mm.
+/// Gauss–Newton stops when the TCP moves less than this, mm, or less than
+/// [`CONVERGENCE_OF_SIGMA`] of its smallest predicted 1σ, whichever is larger.
 const CONVERGENCE_MM: f64 = 1e-9;
+/// With near-exact directions (no position noise) the re-weighting cycles at ~1e-7 mm;
+/// a step of 1e-4σ is far below anything the answer can resolve.
+const CONVERGENCE_OF_SIGMA: f64 = 1e-4;
 
 /// The weighted estimator: one-step least squares, then Gauss–Newton under `cfg`'s noise
 /// model, then (n ≥ 5) outlier rejection. With `sigma_orientation_deg == 0` the weights
@@ -638,6 +642,7 @@ fn refine(
     let mut last_step = f64::INFINITY;
     let mut iterations = 0;
     let mut solution = None;
+    let mut tolerance = CONVERGENCE_MM;
     while iterations < cfg.max_iterations.max(1) {
         iterations += 1;
         let (normal, rhs) = weighted_normal(poses, used, &tcp, cfg)?;
@@ -645,11 +650,13 @@ fn refine(
             stage: "weighted normal equations",
         })?;
         let x = chol.solve(&rhs);
+        let inv = chol.inverse();
         let new_tcp = Vec3::new(x[0], x[1], x[2]);
         last_step = (new_tcp - tcp).norm();
         tcp = new_tcp;
-        solution = Some((x, chol.inverse()));
-        if last_step < CONVERGENCE_MM || cfg.sigma_orientation_deg == 0.0 {
+        tolerance = convergence_tolerance(&inv);
+        solution = Some((x, inv));
+        if last_step < tolerance || cfg.sigma_orientation_deg == 0.0 {
             break;
         }
     }
@@ -658,7 +665,7 @@ fn refine(
             stage: "refinement",
         });
     };
-    if last_step >= CONVERGENCE_MM && cfg.sigma_orientation_deg != 0.0 {
+    if last_step >= tolerance && cfg.sigma_orientation_deg != 0.0 {
         return Err(FourPointError::NotConverged {
             iterations,
             last_step_mm: last_step,
@@ -690,6 +697,11 @@ fn refine(
         iterations,
         variance_factor,
     })
+}
+
+fn convergence_tolerance(inv: &Matrix6<f64>) -> f64 {
+    let smallest = (0..3).map(|k| inv[(k, k)]).fold(f64::INFINITY, f64::min);
+    (CONVERGENCE_OF_SIGMA * smallest.max(0.0).sqrt()).max(CONVERGENCE_MM)
 }
 
 /// Tests each pose of `fit` by its studentised deleted residual. If the worst exceeds
