@@ -102,7 +102,10 @@ fn refined_never_worse_than_one_step_and_near_the_bound() {
         let refined = acc(rows, l, "refined");
         let one = acc(rows, l, "one-step");
         let bound = acc(rows, l, "bound");
-        assert!(refined <= one * 1.002, "{l:?}: refined {refined} one-step {one}");
+        assert!(
+            refined <= one * 1.002,
+            "{l:?}: refined {refined} one-step {one}"
+        );
         assert!(
             (refined / bound - 1.0).abs() < 0.10,
             "{l:?}: refined {refined} bound {bound}"
@@ -133,7 +136,10 @@ fn planner_poses_beat_table5_at_every_level() {
 
 #[test]
 fn one_step_matches_an_independent_numpy_implementation() {
-    let script = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/python/fourpoint_onestep.py");
+    let script = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/tests/python/fourpoint_onestep.py"
+    );
     let rows = table5();
     let spec: Vec<String> = levels(rows)
         .iter()
@@ -170,8 +176,8 @@ fn position_only_one_step_matches_the_closed_form() {
     for l in levels(rows).into_iter().filter(|l| l.1 == 0.0) {
         let one = row(rows, l, "one-step");
         let bound = row(rows, l, "bound");
-        let se = ((f(one, "accuracy_std_mm").powi(2) + f(bound, "accuracy_std_mm").powi(2)) / n)
-            .sqrt();
+        let se =
+            ((f(one, "accuracy_std_mm").powi(2) + f(bound, "accuracy_std_mm").powi(2)) / n).sqrt();
         let diff = (f(one, "accuracy_mean_mm") - f(bound, "accuracy_mean_mm")).abs();
         assert!(diff < 4.0 * se, "{l:?}: {one} vs {bound}");
     }

@@ -1046,6 +1046,88 @@ mod tests {
         assert!((rms - 2.21).abs() < 0.01, "rms {rms}");
     }
 
+    /// The report's noise (5.1.4): position + N(0, σ²), Euler ZYX angles + N(0, σθ²).
+    fn noisy(
+        poses: &[Pose],
+        sigma: f64,
+        sigma_deg: f64,
+        rng: &mut rand_chacha::ChaCha8Rng,
+    ) -> Vec<Pose> {
+        use rand_distr::{Distribution, StandardNormal};
+        let mut n = || -> f64 { StandardNormal.sample(rng) };
+        poses
+            .iter()
+            .map(|p| {
+                let (z, y, x) = crate::geometry::euler_zyx_deg(&p.rot);
+                let rot = rot_from_euler_zyx_deg(
+                    z + n() * sigma_deg,
+                    y + n() * sigma_deg,
+                    x + n() * sigma_deg,
+                );
+                Pose::new(p.trans + Vec3::new(n(), n(), n()) * sigma, rot)
+            })
+            .collect()
+    }
+
+    #[test]
+    fn round_trip_with_report_noise_and_honest_sigma() {
+        use rand::SeedableRng;
+        let tcp = Vec3::from(TABLE5_TCP);
+        let fixed = solve_one_step(&table5_poses()).unwrap().fixed_point;
+        let rots: Vec<Rot> = table5_poses().iter().map(|p| p.rot).collect();
+        let truth = poses_touching(fixed, tcp, &rots);
+        let cfg = FourPointConfig {
+            sigma_position_mm: 0.02,
+            sigma_orientation_deg: 0.02,
+            orientation_noise: OrientationNoise::EulerZyx,
+            ..FourPointConfig::default()
+        };
+        let bound_rms = tcp_cramer_rao(&truth, &tcp, &cfg).unwrap().trace().sqrt();
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
+        let (mut sum_sq, mut z2, mut count) = (0.0, 0.0, 0.0);
+        for _ in 0..300 {
+            let r = solve(&noisy(&truth, 0.02, 0.02, &mut rng), &cfg).unwrap();
+            let e = r.tcp - tcp;
+            sum_sq += e.norm_squared();
+            for k in 0..3 {
+                z2 += (e[k] / r.tcp_sigma_mm[k]).powi(2);
+            }
+            count += 1.0;
+        }
+        let rms = (sum_sq / count).sqrt();
+        // Within 15 % of the Cramér–Rao limit (300 samples: ±4 % Monte Carlo error).
+        assert!(
+            (rms / bound_rms - 1.0).abs() < 0.15,
+            "rms {rms} bound {bound_rms}"
+        );
+        // The reported 1σ is honest: E[z²] is 1.5 for a t-distribution with 6 dof.
+        let mean_z2 = z2 / (3.0 * count);
+        assert!((0.7..2.2).contains(&mean_z2), "mean z² {mean_z2}");
+    }
+
+    #[test]
+    fn refined_beats_one_step_when_orientation_noise_dominates() {
+        use rand::SeedableRng;
+        let tcp = Vec3::from(TABLE5_TCP);
+        let fixed = solve_one_step(&table5_poses()).unwrap().fixed_point;
+        let rots: Vec<Rot> = table5_poses().iter().map(|p| p.rot).collect();
+        let truth = poses_touching(fixed, tcp, &rots);
+        let cfg = FourPointConfig {
+            sigma_position_mm: 0.002,
+            sigma_orientation_deg: 0.05,
+            orientation_noise: OrientationNoise::EulerZyx,
+            ..FourPointConfig::default()
+        };
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
+        let (mut refined, mut plain) = (0.0, 0.0);
+        for _ in 0..200 {
+            let poses = noisy(&truth, 0.002, 0.05, &mut rng);
+            refined += (solve(&poses, &cfg).unwrap().tcp - tcp).norm();
+            plain += (solve_one_step(&poses).unwrap().tcp - tcp).norm();
+        }
+        assert!(refined < 0.5 * plain, "refined {refined} one-step {plain}");
+    }
+
     fn finite_pose() -> impl Strategy<Value = Pose> {
         (
             proptest::array::uniform3(-2000.0..2000.0f64),
