@@ -8,6 +8,7 @@ pub mod edge;
 pub mod fourpoint;
 pub mod laser_beam;
 pub mod lines;
+pub mod plane;
 pub mod planner;
 pub mod three_plane;
 pub mod ushape;
