@@ -1,1 +1,700 @@
-//! Solver stub (edge), filled by the core work.
+//! Least-squares edge detection on a laser scan (4.3.1.3, 4.3.3.3): where the fitted
+//! flat segment and the fitted bevel or transition segment meet.
+//!
+//! A scan is the travel position `s` (mm, strictly monotonic) against an optional
+//! reading (mm; `None` = no reading). The steps:
+//!
+//! 1. **Valid samples**: a reading that exists and, if a threshold is set, is not above
+//!    it (the report's 85 mm drops the table beside the blisk).
+//! 2. **Runs**: valid samples separated by at most `max_gap_samples` missing ones.
+//! 3. **Stability**: each sample gets the RMS of a line fitted to its neighbourhood
+//!    (`stability_window` samples). A stretch of unstable samples longer than
+//!    `max_unstable_mm` of travel — the noisy side of Figure 29, the unstable tail of
+//!    Figures 42–43 — splits the run; short ones (a corner, a spike) do not.
+//!    The **first** stable run with at least two segments' worth of samples is used.
+//! 4. **Two segments**: every breakpoint is tried, each side fitted by a straight line,
+//!    in O(1) per breakpoint from prefix sums (O(n) for the scan).
+//! 5. **Corner**: the spot (0.75 × 1.25 mm) blurs the corner over about ±0.4 mm; the
+//!    lines are refitted without the samples within `corner_exclusion_mm` of their
+//!    intersection, and the intersection of the two lines is the edge. For a corner
+//!    between two straight faces the blur is symmetric and cancels; for a vertical wall
+//!    the "transition" *is* the blur ramp and the intersection with the flat lies half
+//!    a spot beyond the wall — the same for every point on a circle, so it changes the
+//!    fitted radius, not the centre.
+//!
+//! The edge's 1σ in `s` comes from the two lines' covariances at the intersection.
+//! A scan without a significant change of slope is refused. Pure: no I/O, no clock.
+
+/// How the edge is looked for.
+#[derive(Debug, Clone, PartialEq)]
+pub struct EdgeConfig {
+    /// Readings above this (mm) are dropped, e.g. 85 mm for the table beside the blisk.
+    pub max_reading_mm: Option<f64>,
+    /// Fewest samples in each fitted segment (at least 3).
+    pub min_segment_samples: usize,
+    /// A run of valid samples continues over at most this many missing ones.
+    pub max_gap_samples: usize,
+    /// Samples in the local line fit that judges stability (odd, at least 3).
+    pub stability_window: usize,
+    /// A sample whose local fit RMS exceeds this (mm) is unstable.
+    pub stable_rms_mm: f64,
+    /// An unstable stretch longer than this (mm of travel) ends a stable run.
+    pub max_unstable_mm: f64,
+    /// Half-width (mm of travel) around the corner left out of both line fits.
+    pub corner_exclusion_mm: f64,
+    /// Smallest change of slope (reading mm per travel mm) that counts as an edge.
+    pub min_slope_change: f64,
+}
+
+impl Default for EdgeConfig {
+    fn default() -> Self {
+        Self {
+            max_reading_mm: None,
+            min_segment_samples: 5,
+            max_gap_samples: 3,
+            stability_window: 7,
+            stable_rms_mm: 0.05,
+            max_unstable_mm: 2.0,
+            corner_exclusion_mm: 0.4,
+            min_slope_change: 0.1,
+        }
+    }
+}
+
+/// Why no edge was found.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum EdgeError {
+    /// `s` and `reading` differ in length.
+    #[error("{s} travel positions but {readings} readings")]
+    LengthMismatch {
+        /// Number of positions.
+        s: usize,
+        /// Number of readings.
+        readings: usize,
+    },
+    /// A travel position is NaN or infinite.
+    #[error("travel position at sample {index} is not finite")]
+    PositionNotFinite {
+        /// Sample index.
+        index: usize,
+    },
+    /// A reading is NaN or infinite (a missing reading must be `None`).
+    #[error("reading at sample {index} is not finite (use no reading instead)")]
+    ReadingNotFinite {
+        /// Sample index.
+        index: usize,
+    },
+    /// The travel positions are not strictly monotonic.
+    #[error("travel positions are not strictly monotonic at sample {index}")]
+    NotMonotonic {
+        /// The first sample that breaks the order.
+        index: usize,
+    },
+    /// The configuration cannot work; `field` names the setting.
+    #[error("edge config: {field} {reason}")]
+    BadConfig {
+        /// The setting.
+        field: &'static str,
+        /// What is wrong.
+        reason: &'static str,
+    },
+    /// No run of stable readings is long enough for two segments.
+    #[error("no stable run of at least {needed} readings ({valid} of {total} samples are valid)")]
+    NoStableRun {
+        /// Samples needed.
+        needed: usize,
+        /// Valid samples in the scan.
+        valid: usize,
+        /// All samples.
+        total: usize,
+    },
+    /// The stable run has no significant change of slope: no edge.
+    #[error("no edge: the slope changes by only {slope_change:.4} (need {min:.4} and 5σ = {five_sigma:.4}) in samples {first}..={last}")]
+    NoEdge {
+        /// The slope change found.
+        slope_change: f64,
+        /// The configured minimum.
+        min: f64,
+        /// Five standard deviations of the slope change.
+        five_sigma: f64,
+        /// First sample of the run.
+        first: usize,
+        /// Last sample of the run.
+        last: usize,
+    },
+    /// The fitted lines meet outside the run they were fitted to.
+    #[error("the fitted lines meet at s = {edge_s:.3}, outside the run {from:.3}..{to:.3}")]
+    EdgeOutsideRun {
+        /// Where they meet.
+        edge_s: f64,
+        /// The run's first position.
+        from: f64,
+        /// The run's last position.
+        to: f64,
+    },
+}
+
+/// The edge and how well it is known.
+#[derive(Debug, Clone, PartialEq)]
+pub struct EdgeResult {
+    /// Travel position of the edge, mm.
+    pub edge_s: f64,
+    /// Reading at the edge (on both lines), mm.
+    pub edge_reading: f64,
+    /// 1σ of `edge_s`, mm.
+    pub sigma_s: f64,
+    /// Slopes (reading mm per travel mm) of the segment before and after the edge, in
+    /// scan order.
+    pub slopes: [f64; 2],
+    /// RMS residual of each segment's line, mm.
+    pub rms_mm: [f64; 2],
+    /// Samples used in each line fit.
+    pub n_fit: [usize; 2],
+    /// First and last sample index (into the input) of the stable run used.
+    pub run: (usize, usize),
+    /// Valid samples in the whole scan.
+    pub n_valid: usize,
+}
+
+/// Finds the edge in a scan. See the module documentation for the method.
+pub fn detect_edge(
+    s: &[f64],
+    reading: &[Option<f64>],
+    cfg: &EdgeConfig,
+) -> Result<EdgeResult, EdgeError> {
+    check_config(cfg)?;
+    check_input(s, reading)?;
+    let valid: Vec<usize> = (0..s.len())
+        .filter(|&i| match reading[i] {
+            Some(r) => cfg.max_reading_mm.map_or(true, |t| r <= t),
+            None => false,
+        })
+        .collect();
+    let needed = 2 * cfg.min_segment_samples;
+    let run = first_stable_run(s, reading, &valid, cfg).ok_or(EdgeError::NoStableRun {
+        needed,
+        valid: valid.len(),
+        total: s.len(),
+    })?;
+    let xs: Vec<f64> = run.iter().map(|&i| s[i]).collect();
+    let ys: Vec<f64> = run.iter().map(|&i| reading[i].unwrap_or(0.0)).collect();
+    let (first, last) = (run[0], run[run.len() - 1]);
+    let mut result = fit_two_segments(&xs, &ys, cfg, first, last)?;
+    result.run = (first, last);
+    result.n_valid = valid.len();
+    Ok(result)
+}
+
+fn check_config(cfg: &EdgeConfig) -> Result<(), EdgeError> {
+    let bad = |field, reason| Err(EdgeError::BadConfig { field, reason });
+    if cfg.min_segment_samples < 3 {
+        return bad("min_segment_samples", "must be at least 3");
+    }
+    if cfg.stability_window < 3 {
+        return bad("stability_window", "must be at least 3");
+    }
+    for (v, field) in [
+        (cfg.stable_rms_mm, "stable_rms_mm"),
+        (cfg.max_unstable_mm, "max_unstable_mm"),
+        (cfg.corner_exclusion_mm, "corner_exclusion_mm"),
+        (cfg.min_slope_change, "min_slope_change"),
+    ] {
+        if !(v.is_finite() && v >= 0.0) {
+            return bad(field, "must be a finite number ≥ 0");
+        }
+    }
+    if cfg.max_reading_mm.is_some_and(|t| !t.is_finite()) {
+        return bad("max_reading_mm", "must be finite");
+    }
+    Ok(())
+}
+
+fn check_input(s: &[f64], reading: &[Option<f64>]) -> Result<(), EdgeError> {
+    if s.len() != reading.len() {
+        return Err(EdgeError::LengthMismatch {
+            s: s.len(),
+            readings: reading.len(),
+        });
+    }
+    if let Some(index) = s.iter().position(|v| !v.is_finite()) {
+        return Err(EdgeError::PositionNotFinite { index });
+    }
+    if let Some(index) = reading
+        .iter()
+        .position(|r| r.is_some_and(|v| !v.is_finite()))
+    {
+        return Err(EdgeError::ReadingNotFinite { index });
+    }
+    if s.len() >= 2 {
+        let rising = s[1] > s[0];
+        for i in 1..s.len() {
+            let ok = if rising {
+                s[i] > s[i - 1]
+            } else {
+                s[i] < s[i - 1]
+            };
+            if !ok {
+                return Err(EdgeError::NotMonotonic { index: i });
+            }
+        }
+    }
+    Ok(())
+}
+
+/// Running sums of `1, x, y, x², xy, y²` for O(1) line fits over any index range.
+struct PrefixSums {
+    sums: Vec<[f64; 6]>,
+}
+
+/// A straight line `y = a + b x` fitted by least squares, with what its covariance
+/// needs.
+#[derive(Debug, Clone, Copy)]
+struct LineStats {
+    a: f64,
+    b: f64,
+    sse: f64,
+    n: usize,
+    x_mean: f64,
+    sxx: f64,
+}
+
+impl LineStats {
+    fn at(&self, x: f64) -> f64 {
+        self.a + self.b * x
+    }
+
+    fn residual_var(&self) -> f64 {
+        if self.n > 2 {
+            self.sse.max(0.0) / (self.n - 2) as f64
+        } else {
+            0.0
+        }
+    }
+
+    /// Variance of the fitted line's value at `x`.
+    fn var_at(&self, x: f64) -> f64 {
+        let dx = x - self.x_mean;
+        self.residual_var() * (1.0 / self.n as f64 + dx * dx / self.sxx.max(f64::MIN_POSITIVE))
+    }
+
+    fn var_slope(&self) -> f64 {
+        self.residual_var() / self.sxx.max(f64::MIN_POSITIVE)
+    }
+
+    fn rms(&self) -> f64 {
+        (self.sse.max(0.0) / self.n as f64).sqrt()
+    }
+}
+
+impl PrefixSums {
+    fn new(xs: &[f64], ys: &[f64]) -> Self {
+        let mut sums = Vec::with_capacity(xs.len() + 1);
+        let mut acc = [0.0; 6];
+        sums.push(acc);
+        for (x, y) in xs.iter().zip(ys) {
+            acc[0] += 1.0;
+            acc[1] += x;
+            acc[2] += y;
+            acc[3] += x * x;
+            acc[4] += x * y;
+            acc[5] += y * y;
+            sums.push(acc);
+        }
+        Self { sums }
+    }
+
+    /// The least-squares line over samples `lo..hi` (at least 2).
+    fn line(&self, lo: usize, hi: usize) -> LineStats {
+        let (a, b) = (self.sums[hi], self.sums[lo]);
+        let n = a[0] - b[0];
+        let (sx, sy) = (a[1] - b[1], a[2] - b[2]);
+        let sxx = (a[3] - b[3]) - sx * sx / n;
+        let sxy = (a[4] - b[4]) - sx * sy / n;
+        let syy = (a[5] - b[5]) - sy * sy / n;
+        let slope = if sxx > 0.0 { sxy / sxx } else { 0.0 };
+        let x_mean = sx / n;
+        LineStats {
+            a: sy / n - slope * x_mean,
+            b: slope,
+            sse: (syy - slope * sxy).max(0.0),
+            n: n as usize,
+            x_mean,
+            sxx,
+        }
+    }
+}
+
+/// The valid-sample indices of the first stable run long enough for two segments.
+fn first_stable_run(
+    s: &[f64],
+    reading: &[Option<f64>],
+    valid: &[usize],
+    cfg: &EdgeConfig,
+) -> Option<Vec<usize>> {
+    let needed = 2 * cfg.min_segment_samples;
+    for gap_run in split_at_gaps(valid, cfg.max_gap_samples) {
+        for stable in split_at_instability(s, reading, gap_run, cfg) {
+            if stable.len() >= needed {
+                return Some(stable);
+            }
+        }
+    }
+    None
+}
+
+fn split_at_gaps(valid: &[usize], max_gap: usize) -> Vec<&[usize]> {
+    let mut runs = Vec::new();
+    let mut start = 0;
+    for k in 1..=valid.len() {
+        let breaks = k == valid.len() || valid[k] - valid[k - 1] > max_gap + 1;
+        if breaks {
+            runs.push(&valid[start..k]);
+            start = k;
+        }
+    }
+    runs
+}
+
+/// Splits a run where an unstable stretch is longer than `max_unstable_mm`, dropping
+/// that stretch.
+fn split_at_instability(
+    s: &[f64],
+    reading: &[Option<f64>],
+    run: &[usize],
+    cfg: &EdgeConfig,
+) -> Vec<Vec<usize>> {
+    let xs: Vec<f64> = run.iter().map(|&i| s[i]).collect();
+    let (x0, y0) = match (xs.first(), run.first().and_then(|&i| reading[i])) {
+        (Some(&x), Some(y)) => (x, y),
+        _ => return Vec::new(),
+    };
+    let xc: Vec<f64> = xs.iter().map(|x| x - x0).collect();
+    let yc: Vec<f64> = run.iter().map(|&i| reading[i].unwrap_or(y0) - y0).collect();
+    let sums = PrefixSums::new(&xc, &yc);
+    let half = cfg.stability_window / 2;
+    let m = run.len();
+    let unstable: Vec<bool> = (0..m)
+        .map(|k| {
+            let lo = k.saturating_sub(half);
+            let hi = (k + half + 1).min(m);
+            hi - lo >= 3 && sums.line(lo, hi).rms() > cfg.stable_rms_mm
+        })
+        .collect();
+    let mut pieces = Vec::new();
+    let mut current: Vec<usize> = Vec::new();
+    let mut k = 0;
+    while k < m {
+        if !unstable[k] {
+            current.push(run[k]);
+            k += 1;
+            continue;
+        }
+        let start = k;
+        while k < m && unstable[k] {
+            k += 1;
+        }
+        let extent = (xc[k - 1] - xc[start]).abs();
+        if extent > cfg.max_unstable_mm {
+            pieces.push(std::mem::take(&mut current));
+        } else {
+            current.extend_from_slice(&run[start..k]);
+        }
+    }
+    pieces.push(current);
+    pieces
+}
+
+fn fit_two_segments(
+    xs: &[f64],
+    ys: &[f64],
+    cfg: &EdgeConfig,
+    first: usize,
+    last: usize,
+) -> Result<EdgeResult, EdgeError> {
+    let m = xs.len();
+    let (x0, y0) = (xs[0], ys[0]);
+    let xc: Vec<f64> = xs.iter().map(|x| x - x0).collect();
+    let yc: Vec<f64> = ys.iter().map(|y| y - y0).collect();
+    let sums = PrefixSums::new(&xc, &yc);
+    let min_seg = cfg.min_segment_samples;
+    let mut best = (f64::INFINITY, min_seg);
+    for k in min_seg..=m - min_seg {
+        let cost = sums.line(0, k).sse + sums.line(k, m).sse;
+        if cost < best.0 {
+            best = (cost, k);
+        }
+    }
+    let k = best.1;
+    let (mut l1, mut l2) = (sums.line(0, k), sums.line(k, m));
+    let mut edge = intersection(&l1, &l2).unwrap_or(xc[k]);
+    for _ in 0..4 {
+        let (lo, hi) = exclusion_bounds(&xc, k, edge, cfg);
+        l1 = sums.line(0, lo);
+        l2 = sums.line(hi, m);
+        match intersection(&l1, &l2) {
+            Some(e) => edge = e,
+            None => break,
+        }
+    }
+    let slope_change = (l1.b - l2.b).abs();
+    let five_sigma = 5.0 * (l1.var_slope() + l2.var_slope()).sqrt();
+    if slope_change < cfg.min_slope_change || slope_change <= five_sigma {
+        return Err(EdgeError::NoEdge {
+            slope_change,
+            min: cfg.min_slope_change,
+            five_sigma,
+            first,
+            last,
+        });
+    }
+    let (from, to) = (xc[0].min(xc[m - 1]), xc[0].max(xc[m - 1]));
+    if !(edge >= from && edge <= to) {
+        return Err(EdgeError::EdgeOutsideRun {
+            edge_s: edge + x0,
+            from: xs[0],
+            to: xs[m - 1],
+        });
+    }
+    let sigma_s = ((l1.var_at(edge) + l2.var_at(edge)) / (l1.b - l2.b).powi(2)).sqrt();
+    Ok(EdgeResult {
+        edge_s: edge + x0,
+        edge_reading: l1.at(edge) + y0,
+        sigma_s,
+        slopes: [l1.b, l2.b],
+        rms_mm: [l1.rms(), l2.rms()],
+        n_fit: [l1.n, l2.n],
+        run: (first, last),
+        n_valid: 0,
+    })
+}
+
+fn intersection(l1: &LineStats, l2: &LineStats) -> Option<f64> {
+    let db = l1.b - l2.b;
+    let x = (l2.a - l1.a) / db;
+    (db != 0.0 && x.is_finite()).then_some(x)
+}
+
+/// The index bounds `(lo, hi)`: segment 1 is `0..lo`, segment 2 is `hi..m`, leaving out
+/// samples within the corner exclusion of `edge`, but never shrinking a segment below
+/// the minimum or past half of its samples.
+fn exclusion_bounds(xc: &[f64], k: usize, edge: f64, cfg: &EdgeConfig) -> (usize, usize) {
+    let m = xc.len();
+    let near = |x: f64| (x - edge).abs() < cfg.corner_exclusion_mm;
+    let min_lo = cfg.min_segment_samples.max(k.div_ceil(2)).min(k);
+    let mut lo = k;
+    while lo > min_lo && near(xc[lo - 1]) {
+        lo -= 1;
+    }
+    let max_hi = (m - cfg.min_segment_samples).min(k + (m - k) / 2).max(k);
+    let mut hi = k;
+    while hi < max_hi && near(xc[hi]) {
+        hi += 1;
+    }
+    (lo, hi)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use proptest::prelude::*;
+    use rand::{Rng, SeedableRng};
+    use rand_chacha::ChaCha8Rng;
+    use rand_distr::{Distribution, Normal};
+
+    /// Laser repeatability (1σ), mm, from the report.
+    const LASER_NOISE: f64 = 0.01;
+    /// Spot half-width along the travel, mm.
+    const BLUR: f64 = 0.4;
+
+    /// Samples a profile blurred by a box spot of ±`BLUR`, with laser noise.
+    fn scan(
+        from: f64,
+        to: f64,
+        step: f64,
+        seed: u64,
+        profile: impl Fn(f64) -> Option<f64>,
+    ) -> (Vec<f64>, Vec<Option<f64>>) {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let noise = Normal::new(0.0, LASER_NOISE).unwrap();
+        let n = ((to - from) / step) as usize;
+        let s: Vec<f64> = (0..n).map(|i| from + i as f64 * step).collect();
+        let r = s
+            .iter()
+            .map(|&x| {
+                let taps: Option<Vec<f64>> = (0..=200)
+                    .map(|j| profile(x - BLUR + 2.0 * BLUR * j as f64 / 200.0))
+                    .collect();
+                taps.map(|t| t.iter().sum::<f64>() / t.len() as f64 + noise.sample(&mut rng))
+            })
+            .collect();
+        (s, r)
+    }
+
+    /// The bevelled cylinder: flat top at 85 mm until s = 10, a 45° bevel to s = 13,
+    /// then the side (no reading).
+    fn cylinder(x: f64) -> Option<f64> {
+        if x < 10.0 {
+            Some(85.0)
+        } else if x < 13.0 {
+            Some(85.0 + (x - 10.0))
+        } else {
+            None
+        }
+    }
+
+    #[test]
+    fn bevel_corner_found_well_below_spot_size() {
+        for seed in 0..5 {
+            let (s, r) = scan(5.0, 16.0, 0.01, seed, cylinder);
+            let e = detect_edge(&s, &r, &EdgeConfig::default()).unwrap();
+            // Tolerance 0.02 mm: well below the 0.75 mm spot.
+            assert!((e.edge_s - 10.0).abs() < 0.02, "seed {seed}: {e:?}");
+            assert!((e.edge_reading - 85.0).abs() < 0.02);
+            assert!(e.sigma_s > 0.0 && e.sigma_s < 0.01, "{}", e.sigma_s);
+            assert!((e.edge_s - 10.0).abs() < 6.0 * e.sigma_s + 0.005);
+            assert!((e.slopes[1] - 1.0).abs() < 0.01 && e.slopes[0].abs() < 0.01);
+        }
+    }
+
+    #[test]
+    fn noisy_side_readings_are_ignored() {
+        // Figure 29: the side returns scattered readings instead of none.
+        let mut rng = ChaCha8Rng::seed_from_u64(99);
+        let (s, mut r) = scan(5.0, 18.0, 0.01, 3, cylinder);
+        for (x, v) in s.iter().zip(r.iter_mut()) {
+            if *x > 13.4 && rng.gen_bool(0.7) {
+                *v = Some(rng.gen_range(80.0..110.0));
+            }
+        }
+        let e = detect_edge(&s, &r, &EdgeConfig::default()).unwrap();
+        assert!((e.edge_s - 10.0).abs() < 0.02, "{e:?}");
+        assert!(s[e.run.1] < 13.5);
+    }
+
+    /// The blisk: table at 95 mm (beyond the threshold), a steep face dropping 15 mm per
+    /// mm to the blisk surface at 65 mm from s = 7, then an unstable tail after s = 12.
+    fn blisk(x: f64) -> Option<f64> {
+        if x < 5.0 {
+            Some(95.0)
+        } else if x < 7.0 {
+            Some(95.0 - 15.0 * (x - 5.0))
+        } else {
+            Some(65.0)
+        }
+    }
+
+    fn blisk_cfg() -> EdgeConfig {
+        EdgeConfig {
+            max_reading_mm: Some(85.0),
+            ..EdgeConfig::default()
+        }
+    }
+
+    #[test]
+    fn blisk_transition_with_unstable_tail() {
+        let mut rng = ChaCha8Rng::seed_from_u64(5);
+        let (s, mut r) = scan(2.0, 20.0, 0.01, 11, blisk);
+        for (x, v) in s.iter().zip(r.iter_mut()) {
+            if *x > 12.0 {
+                // Figures 42–43: readings wander by millimetres, sometimes vanish.
+                *v = rng.gen_bool(0.8).then(|| 65.0 + rng.gen_range(-3.0..3.0));
+            }
+        }
+        let e = detect_edge(&s, &r, &blisk_cfg()).unwrap();
+        assert!((e.edge_s - 7.0).abs() < 0.02, "{e:?}");
+        assert!((e.edge_reading - 65.0).abs() < 0.05);
+        assert!(s[e.run.1] < 12.1);
+    }
+
+    #[test]
+    fn vertical_wall_edge_is_half_a_spot_beyond() {
+        // A vertical wall at s = 5: the transition is the blur ramp itself.
+        let wall = |x: f64| Some(if x < 5.0 { 95.0 } else { 65.0 });
+        let (s, r) = scan(2.0, 12.0, 0.005, 1, wall);
+        let e = detect_edge(&s, &r, &blisk_cfg()).unwrap();
+        assert!((e.edge_s - (5.0 + BLUR)).abs() < 0.02, "{e:?}");
+    }
+
+    #[test]
+    fn decreasing_travel_works() {
+        let (mut s, mut r) = scan(5.0, 16.0, 0.01, 4, cylinder);
+        s.reverse();
+        r.reverse();
+        let e = detect_edge(&s, &r, &EdgeConfig::default()).unwrap();
+        assert!((e.edge_s - 10.0).abs() < 0.02, "{e:?}");
+    }
+
+    #[test]
+    fn refuses_scan_without_edge() {
+        let (s, r) = scan(0.0, 10.0, 0.01, 2, |_| Some(85.0));
+        assert!(matches!(
+            detect_edge(&s, &r, &EdgeConfig::default()),
+            Err(EdgeError::NoEdge { .. })
+        ));
+        let none = vec![None; s.len()];
+        assert!(matches!(
+            detect_edge(&s, &none, &EdgeConfig::default()),
+            Err(EdgeError::NoStableRun { valid: 0, .. })
+        ));
+        let (s, r) = scan(5.0, 16.0, 0.01, 0, cylinder);
+        let threshold_kills_bevel = EdgeConfig {
+            max_reading_mm: Some(85.0),
+            ..EdgeConfig::default()
+        };
+        assert!(detect_edge(&s, &r, &threshold_kills_bevel).is_err());
+    }
+
+    #[test]
+    fn refuses_bad_input() {
+        let cfg = EdgeConfig::default();
+        assert!(matches!(
+            detect_edge(&[0.0, 1.0], &[Some(1.0)], &cfg),
+            Err(EdgeError::LengthMismatch { .. })
+        ));
+        assert!(matches!(
+            detect_edge(&[0.0, 1.0, 1.0], &[None; 3], &cfg),
+            Err(EdgeError::NotMonotonic { index: 2 })
+        ));
+        assert!(matches!(
+            detect_edge(&[0.0, f64::NAN], &[None; 2], &cfg),
+            Err(EdgeError::PositionNotFinite { index: 1 })
+        ));
+        assert!(matches!(
+            detect_edge(&[0.0, 1.0], &[None, Some(f64::NAN)], &cfg),
+            Err(EdgeError::ReadingNotFinite { index: 1 })
+        ));
+        let bad = EdgeConfig {
+            min_segment_samples: 2,
+            ..cfg
+        };
+        assert!(matches!(
+            detect_edge(&[0.0], &[None], &bad),
+            Err(EdgeError::BadConfig { .. })
+        ));
+    }
+
+    proptest! {
+        #[test]
+        fn no_panic_on_finite_input(
+            steps in proptest::collection::vec(0.001..5.0f64, 0..200),
+            vals in proptest::collection::vec(proptest::option::of(-1e3..1e3f64), 200),
+            threshold in proptest::option::of(-1e3..1e3f64),
+        ) {
+            let mut x = 0.0;
+            let s: Vec<f64> = steps.iter().map(|d| { x += d; x }).collect();
+            let r = &vals[..s.len()];
+            let cfg = EdgeConfig { max_reading_mm: threshold, ..EdgeConfig::default() };
+            if let Ok(e) = detect_edge(&s, r, &cfg) {
+                prop_assert!(e.edge_s.is_finite() && e.sigma_s.is_finite());
+            }
+        }
+
+        #[test]
+        fn nan_anywhere_is_an_error(at in 0usize..300, in_s in any::<bool>()) {
+            let (mut s, mut r) = scan(5.0, 8.0, 0.01, 0, cylinder);
+            let at = at % s.len();
+            if in_s { s[at] = f64::NAN } else { r[at] = Some(f64::NAN) }
+            prop_assert!(detect_edge(&s, &r, &EdgeConfig::default()).is_err());
+        }
+    }
+}
