@@ -283,7 +283,7 @@ fn algebraic_fit(pts: &[Vector2<f64>]) -> Option<(Vector2<f64>, f64)> {
     let sol = ata.lu().solve(&atb)?;
     let c = Vector2::new(-sol.x / 2.0, -sol.y / 2.0);
     let r2 = c.norm_squared() - sol.z;
-    if !(r2 > 0.0) || !c.iter().all(|v| v.is_finite()) {
+    if r2.is_nan() || r2 <= 0.0 || !c.iter().all(|v| v.is_finite()) {
         return None;
     }
     Some((mean + c * scale, r2.sqrt() * scale))
