@@ -1,1 +1,1012 @@
-//! Virtual-cell physics stub (robot), filled by the simulation-physics work.
+//! The virtual IRB 1600-6/1.2 as a free-flying flange: planned motions (MoveL, MoveC, a
+//! full circle, a wait) with a trapezoidal speed profile, the pose the controller believes
+//! in ([`Robot::commanded`]) and the physical flange ([`Robot::actual`]) with the report's
+//! 0.02 mm repeatability and a settling vibration after each stop. Also the controller's
+//! millisecond clock ([`ControllerClock`]), the socket link's delay ([`LinkModel`]) and
+//! the I/O-interrupt pose-report schedule ([`IoInterruptSchedule`]).
+//!
+//! Pure and deterministic given the seed: time is `f64` seconds of simulated robot time,
+//! passed in; nothing here reads a clock, a socket or a file. No joint kinematics.
+
+use crate::geometry::{Pose, Rot, Vec3};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use rand_distr::{Distribution, Normal};
+use std::f64::consts::TAU;
+
+/// Motion and error parameters of the virtual robot. `Default` is the IRB 1600 of the
+/// report (chapter II: 0.02 mm repeatability, 460°/s axis speed) plus assumed values
+/// where the report is silent (documented in `docs/parts/virtual-cell-models.md`).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RobotParams {
+    /// Path acceleration and deceleration, mm/s².
+    pub accel_mm_s2: f64,
+    /// Reorientation speed limit, °/s.
+    pub rot_speed_deg_s: f64,
+    /// Reorientation acceleration, °/s².
+    pub rot_accel_deg_s2: f64,
+    /// Path speed limit, mm/s (faster requests are clamped).
+    pub max_speed_mm_s: f64,
+    /// Speed used when a request's speed is not a positive finite number, mm/s.
+    pub fallback_speed_mm_s: f64,
+    /// Position repeatability (ISO 9283 RP), mm. Each target's error is drawn per axis
+    /// with σ = `repeatability_mm / 3`.
+    pub repeatability_mm: f64,
+    /// Orientation repeatability, degrees (σ per axis = a third of it).
+    pub orientation_repeatability_deg: f64,
+    /// Time after a stop within which the vibration decays to 1 %, s.
+    pub settle_s: f64,
+    /// Vibration amplitude right after a stop from `settle_ref_speed_mm_s` or faster, mm.
+    pub settle_amplitude_mm: f64,
+    /// Vibration frequency, Hz.
+    pub settle_freq_hz: f64,
+    /// Stops from this speed or faster vibrate with the full amplitude; slower ones
+    /// proportionally less, mm/s.
+    pub settle_ref_speed_mm_s: f64,
+}
+
+impl Default for RobotParams {
+    fn default() -> Self {
+        Self {
+            accel_mm_s2: 2000.0,
+            rot_speed_deg_s: 180.0,
+            rot_accel_deg_s2: 900.0,
+            max_speed_mm_s: 2000.0,
+            fallback_speed_mm_s: 10.0,
+            repeatability_mm: 0.02,
+            orientation_repeatability_deg: 0.003,
+            settle_s: 0.25,
+            settle_amplitude_mm: 0.02,
+            settle_freq_hz: 12.0,
+            settle_ref_speed_mm_s: 100.0,
+        }
+    }
+}
+
+/// The geometric path of a [`Segment`].
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Path {
+    /// Standing still (a wait, or a refused motion).
+    Hold,
+    /// A straight line from `from` to `to` (mm, B).
+    Line {
+        /// Start position.
+        from: Vec3,
+        /// End position.
+        to: Vec3,
+    },
+    /// A circular arc: `centre + radius·(cos φ·u + sin φ·w)` for φ from 0 to `angle`.
+    Arc {
+        /// Centre of the circle, B.
+        centre: Vec3,
+        /// Unit vector from the centre to the start point.
+        u: Vec3,
+        /// Unit vector in the plane, 90° ahead of `u` in the direction of travel.
+        w: Vec3,
+        /// Radius, mm.
+        radius: f64,
+        /// Swept angle, radians (> 0).
+        angle: f64,
+    },
+}
+
+impl Path {
+    fn length(&self) -> f64 {
+        match self {
+            Path::Hold => 0.0,
+            Path::Line { from, to } => (to - from).norm(),
+            Path::Arc { radius, angle, .. } => radius * angle,
+        }
+    }
+
+    fn point(&self, fraction: f64, hold_at: &Vec3) -> Vec3 {
+        match self {
+            Path::Hold => *hold_at,
+            Path::Line { from, to } => from + (to - from) * fraction,
+            Path::Arc {
+                centre,
+                u,
+                w,
+                radius,
+                angle,
+            } => {
+                let phi = angle * fraction;
+                centre + (u * phi.cos() + w * phi.sin()) * *radius
+            }
+        }
+    }
+
+    /// Unit direction of travel at `fraction`, or zero for a hold / null path.
+    fn tangent(&self, fraction: f64) -> Vec3 {
+        match self {
+            Path::Hold => Vec3::zeros(),
+            Path::Line { from, to } => (to - from).try_normalize(1e-12).unwrap_or_default(),
+            Path::Arc { u, w, angle, .. } => {
+                let phi = angle * fraction;
+                -u * phi.sin() + w * phi.cos()
+            }
+        }
+    }
+}
+
+/// A trapezoidal (or triangular) profile covering `length` with speed limit `v` and
+/// acceleration `a`, starting and ending at rest.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Profile {
+    length: f64,
+    accel: f64,
+    t_accel: f64,
+    t_cruise: f64,
+    v_peak: f64,
+}
+
+impl Profile {
+    fn new(length: f64, v: f64, a: f64) -> Self {
+        if length <= 0.0 || v <= 0.0 || a <= 0.0 {
+            return Self {
+                length: 0.0,
+                accel: a.max(0.0),
+                t_accel: 0.0,
+                t_cruise: 0.0,
+                v_peak: 0.0,
+            };
+        }
+        if length >= v * v / a {
+            Self {
+                length,
+                accel: a,
+                t_accel: v / a,
+                t_cruise: (length - v * v / a) / v,
+                v_peak: v,
+            }
+        } else {
+            let t_accel = (length / a).sqrt();
+            Self {
+                length,
+                accel: a,
+                t_accel,
+                t_cruise: 0.0,
+                v_peak: a * t_accel,
+            }
+        }
+    }
+
+    fn duration(&self) -> f64 {
+        2.0 * self.t_accel + self.t_cruise
+    }
+
+    /// Distance covered after `t` seconds.
+    fn distance(&self, t: f64) -> f64 {
+        let total = self.duration();
+        if t <= 0.0 || self.length == 0.0 {
+            0.0
+        } else if t < self.t_accel {
+            0.5 * self.accel * t * t
+        } else if t < self.t_accel + self.t_cruise {
+            0.5 * self.accel * self.t_accel.powi(2) + self.v_peak * (t - self.t_accel)
+        } else if t < total {
+            self.length - 0.5 * self.accel * (total - t).powi(2)
+        } else {
+            self.length
+        }
+    }
+
+    fn speed(&self, t: f64) -> f64 {
+        let total = self.duration();
+        if t <= 0.0 || t >= total {
+            0.0
+        } else if t < self.t_accel {
+            self.accel * t
+        } else if t < self.t_accel + self.t_cruise {
+            self.v_peak
+        } else {
+            self.accel * (total - t)
+        }
+    }
+
+    fn fraction(&self, t: f64) -> f64 {
+        if self.length == 0.0 {
+            if t <= 0.0 {
+                0.0
+            } else {
+                1.0
+            }
+        } else {
+            self.distance(t) / self.length
+        }
+    }
+}
+
+/// One planned motion, from `t0` to `t1` (s of robot time).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Segment {
+    /// Start time, s.
+    pub t0: f64,
+    /// End time, s.
+    pub t1: f64,
+    /// Commanded flange pose at `t0`.
+    pub start: Pose,
+    /// Commanded flange pose at `t1`.
+    pub end: Pose,
+    /// The path of the position.
+    pub path: Path,
+    /// The requested path speed after clamping, mm/s (0 for a hold).
+    pub speed_mm_s: f64,
+    /// The highest path speed reached, mm/s.
+    pub peak_speed_mm_s: f64,
+    /// Index of the segment in the robot's plan.
+    pub index: usize,
+    profile: Profile,
+}
+
+impl Segment {
+    /// Fraction of the motion done at `t` (0 before, 1 after).
+    fn fraction(&self, t: f64) -> f64 {
+        self.profile.fraction(t - self.t0)
+    }
+
+    fn commanded(&self, t: f64) -> Pose {
+        let f = self.fraction(t);
+        let trans = self.path.point(f, &self.start.trans);
+        let rot = self
+            .start
+            .rot
+            .try_slerp(&self.end.rot, f, 1e-12)
+            .unwrap_or(if f < 0.5 { self.start.rot } else { self.end.rot });
+        Pose::new(trans, rot)
+    }
+
+    /// Whether this segment moves the flange (and so ends with a stop).
+    fn moves(&self) -> bool {
+        self.t1 > self.t0 && !matches!(self.path, Path::Hold)
+            || self.start.rot.angle_to(&self.end.rot) > 0.0
+    }
+}
+
+/// A target's repeatability error: a translation (mm) and a small rotation vector (rad).
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+struct TargetError {
+    trans: Vec3,
+    rotvec: Vec3,
+}
+
+/// The virtual robot: a plan of segments starting at time 0 from `start`.
+#[derive(Debug, Clone)]
+pub struct Robot {
+    start: Pose,
+    params: RobotParams,
+    rng: ChaCha8Rng,
+    segments: Vec<Segment>,
+    initial_error: TargetError,
+    /// The error at the end of each segment (parallel to `segments`).
+    errors: Vec<TargetError>,
+}
+
+impl Robot {
+    /// A robot standing at `start` at time 0.
+    pub fn new(start: Pose, params: RobotParams, seed: u64) -> Self {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x0b07_0b07_0b07_0b07);
+        let initial_error = draw_target_error(&params, &mut rng);
+        Self {
+            start,
+            params,
+            rng,
+            segments: Vec::new(),
+            initial_error,
+            errors: Vec::new(),
+        }
+    }
+
+    /// The parameters.
+    pub fn params(&self) -> &RobotParams {
+        &self.params
+    }
+
+    /// The planned segments, in time order.
+    pub fn segments(&self) -> &[Segment] {
+        &self.segments
+    }
+
+    /// End time of the last planned motion, s.
+    pub fn now(&self) -> f64 {
+        self.segments.last().map_or(0.0, |s| s.t1)
+    }
+
+    /// The commanded pose at the end of the plan (where the next motion starts).
+    pub fn end_pose(&self) -> Pose {
+        self.segments.last().map_or(self.start, |s| s.end)
+    }
+
+    /// MoveL: a straight line from the current end pose to `target` with a trapezoidal
+    /// speed profile; the orientation is SLERPed in step with the position. When the
+    /// reorientation takes longer than the translation at its speed limit, it sets the
+    /// pace. A target with a non-finite component is refused: the segment holds still for
+    /// zero time.
+    pub fn move_l(&mut self, target: Pose, speed_mm_s: f64) -> Segment {
+        let from = self.end_pose();
+        if !pose_is_finite(&target) {
+            return self.push_hold(0.0);
+        }
+        let v = self.clamp_speed(speed_mm_s);
+        let path = Path::Line {
+            from: from.trans,
+            to: target.trans,
+        };
+        let profile = self.profile_for(&path, &from.rot, &target.rot, v);
+        self.push_motion(from, target, path, v, profile)
+    }
+
+    /// MoveC: a circular arc from the current end pose through `via` to `to`; orientation
+    /// SLERPed from the start to `to`'s. Collinear (or coincident) points have no circle:
+    /// the motion is planned as a MoveL to `to`, as the arc degenerates to that line.
+    pub fn move_c(&mut self, via: Pose, to: Pose, speed_mm_s: f64) -> Segment {
+        let from = self.end_pose();
+        if !pose_is_finite(&via) || !pose_is_finite(&to) {
+            return self.push_hold(0.0);
+        }
+        let Some(path) = arc_through(&from.trans, &via.trans, &to.trans) else {
+            return self.move_l(to, speed_mm_s);
+        };
+        let v = self.clamp_speed(speed_mm_s);
+        let profile = self.profile_for(&path, &from.rot, &to.rot, v);
+        self.push_motion(from, to, path, v, profile)
+    }
+
+    /// `turns` loops from the current position around the axis through `centre` along
+    /// `normal` (counter-clockwise about `normal` unless `clockwise`), orientation fixed.
+    /// The radius is the current position's distance from that axis. A zero radius, a
+    /// zero normal or a non-positive number of turns plans nothing (zero-time hold).
+    pub fn circle(
+        &mut self,
+        centre: Vec3,
+        normal: Vec3,
+        turns: f64,
+        clockwise: bool,
+        speed_mm_s: f64,
+    ) -> Segment {
+        let from = self.end_pose();
+        let finite = centre.iter().chain(normal.iter()).all(|c| c.is_finite());
+        let Some(n) = normal.try_normalize(1e-12).filter(|_| finite) else {
+            return self.push_hold(0.0);
+        };
+        let rel = from.trans - centre;
+        let radial = rel - n * rel.dot(&n);
+        let radius = radial.norm();
+        if radius < 1e-9 || !(turns > 0.0 && turns.is_finite()) {
+            return self.push_hold(0.0);
+        }
+        let u = radial / radius;
+        let w = if clockwise { -n.cross(&u) } else { n.cross(&u) };
+        let path = Path::Arc {
+            centre: from.trans - radial,
+            u,
+            w,
+            radius,
+            angle: TAU * turns,
+        };
+        let v = self.clamp_speed(speed_mm_s);
+        let end = Pose::new(path.point(1.0, &from.trans), from.rot);
+        let profile = Profile::new(path.length(), v, self.params.accel_mm_s2);
+        self.push_motion(from, end, path, v, profile)
+    }
+
+    /// Stand still for `seconds` (negative or non-finite: zero).
+    pub fn wait(&mut self, seconds: f64) -> Segment {
+        let d = if seconds.is_finite() {
+            seconds.max(0.0)
+        } else {
+            0.0
+        };
+        self.push_hold(d)
+    }
+
+    /// The commanded flange pose at `t`: what the controller believes and reports.
+    pub fn commanded(&self, t: f64) -> Pose {
+        match self.segment_at(t) {
+            Some(seg) => seg.commanded(t),
+            None => self.end_pose(),
+        }
+    }
+
+    /// The commanded path speed at `t`, mm/s.
+    pub fn commanded_speed(&self, t: f64) -> f64 {
+        self.segment_at(t)
+            .map_or(0.0, |s| s.profile.speed(t - s.t0) * path_speed_scale(s))
+    }
+
+    /// Whether the commanded flange is moving at `t`.
+    pub fn is_moving(&self, t: f64) -> bool {
+        self.segment_at(t)
+            .is_some_and(|s| s.moves() && t > s.t0 && t < s.t1)
+    }
+
+    /// The physical flange at `t`: the commanded pose plus the repeatability error (one
+    /// random offset per target, blended smoothly from the previous target's along the
+    /// motion) plus a damped vibration along the last stop's direction of travel.
+    pub fn actual(&self, t: f64) -> Pose {
+        let commanded = self.commanded(t);
+        let err = self.error_at(t);
+        let vib = self.vibration_at(t);
+        let rot = Rot::from_scaled_axis(err.rotvec) * commanded.rot;
+        Pose::new(commanded.trans + err.trans + vib, rot)
+    }
+
+    fn clamp_speed(&self, speed: f64) -> f64 {
+        if speed.is_finite() && speed > 0.0 {
+            speed.min(self.params.max_speed_mm_s)
+        } else {
+            self.params.fallback_speed_mm_s
+        }
+    }
+
+    /// The slower of the path profile and the reorientation profile, as a profile over
+    /// the path length (the reorientation one is rescaled to it).
+    fn profile_for(&self, path: &Path, from: &Rot, to: &Rot, v: f64) -> Profile {
+        let length = path.length();
+        let angle = from.angle_to(to).to_degrees();
+        let linear = Profile::new(length, v, self.params.accel_mm_s2);
+        let angular = Profile::new(
+            angle,
+            self.params.rot_speed_deg_s,
+            self.params.rot_accel_deg_s2,
+        );
+        if angular.duration() <= linear.duration() {
+            return linear;
+        }
+        // Same timing as the angular profile, expressed in path units (a zero length is
+        // kept as the angle so that the fraction still runs from 0 to 1).
+        let scale = if length > 0.0 { length / angle } else { 1.0 };
+        Profile {
+            length: angular.length * scale,
+            accel: angular.accel * scale,
+            t_accel: angular.t_accel,
+            t_cruise: angular.t_cruise,
+            v_peak: angular.v_peak * scale,
+        }
+    }
+
+    fn push_motion(
+        &mut self,
+        start: Pose,
+        end: Pose,
+        path: Path,
+        speed: f64,
+        profile: Profile,
+    ) -> Segment {
+        let t0 = self.now();
+        let peak = if path.length() > 0.0 {
+            profile.v_peak
+        } else {
+            0.0
+        };
+        let seg = Segment {
+            t0,
+            t1: t0 + profile.duration(),
+            start,
+            end,
+            path,
+            speed_mm_s: speed,
+            peak_speed_mm_s: peak,
+            index: self.segments.len(),
+            profile,
+        };
+        let err = draw_target_error(&self.params, &mut self.rng);
+        self.push(seg, err)
+    }
+
+    fn push_hold(&mut self, seconds: f64) -> Segment {
+        let t0 = self.now();
+        let pose = self.end_pose();
+        let seg = Segment {
+            t0,
+            t1: t0 + seconds,
+            start: pose,
+            end: pose,
+            path: Path::Hold,
+            speed_mm_s: 0.0,
+            peak_speed_mm_s: 0.0,
+            index: self.segments.len(),
+            profile: Profile::new(0.0, 0.0, 0.0),
+        };
+        let err = self.last_error();
+        self.push(seg, err)
+    }
+
+    fn push(&mut self, seg: Segment, err: TargetError) -> Segment {
+        self.segments.push(seg.clone());
+        self.errors.push(err);
+        seg
+    }
+
+    fn last_error(&self) -> TargetError {
+        self.errors.last().copied().unwrap_or(self.initial_error)
+    }
+
+    /// The segment whose interval holds `t` (the first with `t1 > t`), if `t` is within
+    /// the plan.
+    fn segment_at(&self, t: f64) -> Option<&Segment> {
+        if !(t >= 0.0) {
+            return self.segments.first();
+        }
+        let i = self.segments.partition_point(|s| s.t1 <= t);
+        self.segments.get(i)
+    }
+
+    fn error_at(&self, t: f64) -> TargetError {
+        if !(t >= 0.0) {
+            return self.initial_error;
+        }
+        let i = self.segments.partition_point(|s| s.t1 <= t);
+        let (Some(seg), Some(to)) = (self.segments.get(i), self.errors.get(i)) else {
+            return self.last_error();
+        };
+        let from = if i == 0 {
+            self.initial_error
+        } else {
+            self.errors.get(i - 1).copied().unwrap_or(self.initial_error)
+        };
+        let b = smoothstep(seg.fraction(t));
+        TargetError {
+            trans: from.trans * (1.0 - b) + to.trans * b,
+            rotvec: from.rotvec * (1.0 - b) + to.rotvec * b,
+        }
+    }
+
+    /// Damped vibration after the most recent stop at or before `t`.
+    fn vibration_at(&self, t: f64) -> Vec3 {
+        let p = &self.params;
+        if p.settle_amplitude_mm == 0.0 || p.settle_s <= 0.0 || !(t >= 0.0) {
+            return Vec3::zeros();
+        }
+        let ended = self.segments.partition_point(|s| s.t1 <= t);
+        let Some(stop) = self.segments[..ended].iter().rev().find(|s| s.moves()) else {
+            return Vec3::zeros();
+        };
+        let dt = t - stop.t1;
+        if dt > p.settle_s {
+            return Vec3::zeros();
+        }
+        let tau = p.settle_s / 100f64.ln();
+        let speed_factor = if p.settle_ref_speed_mm_s > 0.0 {
+            (stop.peak_speed_mm_s / p.settle_ref_speed_mm_s).min(1.0)
+        } else {
+            1.0
+        };
+        let amp = p.settle_amplitude_mm * speed_factor * (-dt / tau).exp();
+        stop.path.tangent(1.0) * amp * (TAU * p.settle_freq_hz * dt).sin()
+    }
+}
+
+/// The factor from a profile's units to mm of path (1 unless the reorientation set the
+/// pace of a pure rotation).
+fn path_speed_scale(s: &Segment) -> f64 {
+    if s.path.length() > 0.0 {
+        1.0
+    } else {
+        0.0
+    }
+}
+
+fn smoothstep(x: f64) -> f64 {
+    let x = x.clamp(0.0, 1.0);
+    x * x * (3.0 - 2.0 * x)
+}
+
+fn pose_is_finite(p: &Pose) -> bool {
+    p.trans.iter().all(|c| c.is_finite()) && p.rot.coords.iter().all(|c| c.is_finite())
+}
+
+fn draw_target_error(p: &RobotParams, rng: &mut ChaCha8Rng) -> TargetError {
+    let pos_sigma = (p.repeatability_mm / 3.0).max(0.0);
+    let rot_sigma = (p.orientation_repeatability_deg / 3.0).max(0.0).to_radians();
+    let mut draw = |sigma: f64| -> Vec3 {
+        match Normal::new(0.0, sigma) {
+            Ok(n) if sigma > 0.0 => Vec3::new(n.sample(rng), n.sample(rng), n.sample(rng)),
+            _ => Vec3::zeros(),
+        }
+    };
+    TargetError {
+        trans: draw(pos_sigma),
+        rotvec: draw(rot_sigma),
+    }
+}
+
+/// The arc from `a` through `b` to `c`, or `None` when the points are (nearly) collinear.
+fn arc_through(a: &Vec3, b: &Vec3, c: &Vec3) -> Option<Path> {
+    let ab = b - a;
+    let bc = c - b;
+    let n = ab.cross(&bc);
+    if n.norm() < 1e-9 * (ab.norm() * bc.norm()).max(1e-12) || n.norm() < 1e-12 {
+        return None;
+    }
+    let n = n.normalize();
+    // Circumcentre of the triangle a, b, c.
+    let u_ = a - c;
+    let v_ = b - c;
+    let uxv = u_.cross(&v_);
+    let centre =
+        c + (v_ * u_.norm_squared() - u_ * v_.norm_squared()).cross(&uxv) / (2.0 * uxv.norm_squared());
+    let radius = (a - centre).norm();
+    let u = (a - centre) / radius;
+    let w = n.cross(&u);
+    let rel = c - centre;
+    let mut angle = rel.dot(&w).atan2(rel.dot(&u));
+    if angle <= 0.0 {
+        angle += TAU;
+    }
+    Some(Path::Arc {
+        centre,
+        u,
+        w,
+        radius,
+        angle,
+    })
+}
+
+/// The controller's clock as RAPID reads it (`ClkRead \HighRes`): 1 ms resolution, its
+/// own offset from robot time, wrapping at 10⁷ ms.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ControllerClock {
+    /// The clock's reading at robot time 0, ms.
+    pub offset_ms: f64,
+    /// Resolution, ms.
+    pub resolution_ms: f64,
+}
+
+/// `ClkRead` wraps at this many milliseconds.
+pub const CONTROLLER_CLOCK_WRAP_MS: u64 = 10_000_000;
+
+impl ControllerClock {
+    /// A clock with an offset drawn from the seed.
+    pub fn new(seed: u64) -> Self {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0xc10c_c10c);
+        Self {
+            offset_ms: rng.gen_range(0.0..CONTROLLER_CLOCK_WRAP_MS as f64),
+            resolution_ms: 1.0,
+        }
+    }
+
+    /// The clock's reading at robot time `t` (s), truncated to the resolution, mod 10⁷.
+    /// A non-finite `t` reads as the offset.
+    pub fn read_ms(&self, t: f64) -> u64 {
+        let t = if t.is_finite() { t } else { 0.0 };
+        let res = if self.resolution_ms > 0.0 {
+            self.resolution_ms
+        } else {
+            1.0
+        };
+        let ms = ((t * 1000.0 + self.offset_ms) / res).floor() * res;
+        ms.rem_euclid(CONTROLLER_CLOCK_WRAP_MS as f64) as u64
+    }
+}
+
+/// The controller ↔ daemon socket link: one-way delay 7 ms (4.3.1.5) with jitter, never
+/// below a floor.
+#[derive(Debug, Clone)]
+pub struct LinkModel {
+    /// Mean one-way delay, ms.
+    pub delay_ms: f64,
+    /// Standard deviation of the delay, ms.
+    pub jitter_ms: f64,
+    /// The delay never goes below this, ms.
+    pub floor_ms: f64,
+    rng: ChaCha8Rng,
+}
+
+impl LinkModel {
+    /// The report's link: 7 ms ± 0.5 ms, at least 5 ms.
+    pub fn new(seed: u64) -> Self {
+        Self::with_params(7.0, 0.5, 5.0, seed)
+    }
+
+    /// A link with given delay, jitter and floor (ms).
+    pub fn with_params(delay_ms: f64, jitter_ms: f64, floor_ms: f64, seed: u64) -> Self {
+        Self {
+            delay_ms,
+            jitter_ms,
+            floor_ms,
+            rng: ChaCha8Rng::seed_from_u64(seed ^ 0x11_4b_11_4b),
+        }
+    }
+
+    /// The delay of the next message, s.
+    pub fn delay_s(&mut self) -> f64 {
+        let jitter = match Normal::new(0.0, self.jitter_ms) {
+            Ok(n) if self.jitter_ms > 0.0 => n.sample(&mut self.rng),
+            _ => 0.0,
+        };
+        let d = self.delay_ms + jitter;
+        let d = if d.is_finite() { d } else { self.floor_ms };
+        d.max(self.floor_ms).max(0.0) / 1000.0
+    }
+}
+
+/// When the controller's I/O interrupt fires and sends a pose report (4.2.3: an I/O
+/// interrupt, at most 50 Hz). Each tick has a small latency jitter.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct IoInterruptSchedule {
+    /// Period, s (≥ 0.02, the report's 50 Hz limit).
+    pub period_s: f64,
+    /// Time of the first tick, s.
+    pub phase_s: f64,
+    /// Uniform latency jitter of each tick, ± s.
+    pub jitter_s: f64,
+    seed: u64,
+}
+
+/// The fastest I/O interrupt rate the report found, Hz.
+pub const IO_INTERRUPT_MAX_HZ: f64 = 50.0;
+
+impl IoInterruptSchedule {
+    /// A schedule at `rate_hz` (clamped to 50 Hz), phase drawn from the seed, ±0.5 ms
+    /// jitter.
+    pub fn new(rate_hz: f64, seed: u64) -> Self {
+        let rate = if rate_hz.is_finite() && rate_hz > 0.0 {
+            rate_hz.min(IO_INTERRUPT_MAX_HZ)
+        } else {
+            IO_INTERRUPT_MAX_HZ
+        };
+        let period = 1.0 / rate;
+        let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x10_10_10);
+        Self {
+            period_s: period,
+            phase_s: rng.gen_range(0.0..period),
+            jitter_s: 0.0005,
+            seed,
+        }
+    }
+
+    /// The tick times in `[t0, t1)`, increasing.
+    pub fn times(&self, t0: f64, t1: f64) -> Vec<f64> {
+        if !(t0.is_finite() && t1.is_finite() && t1 > t0 && self.period_s > 0.0) {
+            return Vec::new();
+        }
+        let k0 = ((t0 - self.phase_s - self.jitter_s) / self.period_s).floor().max(0.0) as u64;
+        let mut out = Vec::new();
+        let mut k = k0;
+        loop {
+            let t = self.tick(k);
+            if t >= t1 + self.jitter_s {
+                break;
+            }
+            if t >= t0 && t < t1 {
+                out.push(t);
+            }
+            k += 1;
+        }
+        out
+    }
+
+    fn tick(&self, k: u64) -> f64 {
+        let mut rng = ChaCha8Rng::seed_from_u64(self.seed.wrapping_add(k.wrapping_mul(0x9e37_79b9)));
+        let j = if self.jitter_s > 0.0 {
+            rng.gen_range(-self.jitter_s..self.jitter_s)
+        } else {
+            0.0
+        };
+        self.phase_s + k as f64 * self.period_s + j
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::geometry::rot_from_euler_zyx_deg;
+
+    fn quiet() -> RobotParams {
+        RobotParams {
+            repeatability_mm: 0.0,
+            orientation_repeatability_deg: 0.0,
+            settle_amplitude_mm: 0.0,
+            ..RobotParams::default()
+        }
+    }
+
+    fn start() -> Pose {
+        Pose::new(Vec3::new(800.0, 0.0, 500.0), rot_from_euler_zyx_deg(0.0, 180.0, 0.0))
+    }
+
+    #[test]
+    fn move_l_takes_distance_over_speed_plus_accel_term() {
+        let p = quiet();
+        let mut r = Robot::new(start(), p, 1);
+        let target = Pose::new(Vec3::new(900.0, 0.0, 500.0), start().rot);
+        let seg = r.move_l(target, 100.0);
+        let expected = 100.0 / 100.0 + 100.0 / p.accel_mm_s2;
+        assert!((seg.t1 - seg.t0 - expected).abs() < 1e-12, "{}", seg.t1);
+        assert!((r.commanded(seg.t1).trans - target.trans).norm() < 1e-9);
+        assert!((r.commanded(1e9).trans - target.trans).norm() < 1e-9);
+        // Cruising at the commanded speed in the middle.
+        let mid = 0.5 * (seg.t0 + seg.t1);
+        assert!((r.commanded_speed(mid) - 100.0).abs() < 1e-9);
+        let dx = r.commanded(mid + 0.01).trans.x - r.commanded(mid).trans.x;
+        assert!((dx - 1.0).abs() < 1e-9, "dx {dx}");
+    }
+
+    #[test]
+    fn short_move_is_triangular() {
+        let p = quiet();
+        let mut r = Robot::new(start(), p, 1);
+        let target = Pose::new(start().trans + Vec3::new(1.0, 0.0, 0.0), start().rot);
+        let seg = r.move_l(target, 500.0);
+        // v²/a = 125 mm > 1 mm: triangular, T = 2·sqrt(L/a).
+        let expected = 2.0 * (1.0 / p.accel_mm_s2).sqrt();
+        assert!((seg.t1 - expected).abs() < 1e-12);
+        assert!(seg.peak_speed_mm_s < 500.0);
+    }
+
+    #[test]
+    fn orientation_slerps_in_step_and_pure_rotation_uses_rot_speed() {
+        let p = quiet();
+        let mut r = Robot::new(start(), p, 1);
+        let rot = rot_from_euler_zyx_deg(0.0, 180.0, 90.0);
+        let seg = r.move_l(Pose::new(start().trans, rot), 100.0);
+        let expected = 90.0 / p.rot_speed_deg_s + p.rot_speed_deg_s / p.rot_accel_deg_s2;
+        assert!((seg.t1 - expected).abs() < 1e-9, "{} vs {expected}", seg.t1);
+        let half = r.commanded(0.5 * seg.t1);
+        assert!((start().rot.angle_to(&half.rot).to_degrees() - 45.0).abs() < 1e-6);
+        assert!(r.commanded(seg.t1).rot.angle_to(&rot) < 1e-9);
+    }
+
+    #[test]
+    fn circle_closes_and_keeps_radius() {
+        let mut r = Robot::new(start(), quiet(), 2);
+        let centre = start().trans + Vec3::new(15.0, 0.0, -3.0);
+        let seg = r.circle(centre, Vec3::z(), 1.0, false, 300.0);
+        let end = r.commanded(seg.t1);
+        assert!((end.trans - start().trans).norm() < 1e-9);
+        let expected = TAU * 15.0 / 300.0 + 300.0 / 2000.0;
+        assert!((seg.t1 - expected).abs() < 1e-9);
+        for k in 0..50 {
+            let t = seg.t1 * k as f64 / 50.0;
+            let p = r.commanded(t).trans;
+            let rho = ((p.x - centre.x).powi(2) + (p.y - centre.y).powi(2)).sqrt();
+            assert!((rho - 15.0).abs() < 1e-9);
+            assert!((p.z - start().trans.z).abs() < 1e-9);
+            assert!(r.commanded(t).rot.angle_to(&start().rot) < 1e-12);
+        }
+        // Counter-clockwise about +z: a quarter in, the point is at +y of the centre.
+        let q = r.commanded(seg.t1 * 0.5).trans - centre;
+        assert!(q.x > 14.0, "halfway is opposite the start: {q:?}");
+    }
+
+    #[test]
+    fn clockwise_circle_goes_the_other_way() {
+        let mut r = Robot::new(start(), quiet(), 2);
+        let centre = start().trans + Vec3::new(10.0, 0.0, 0.0);
+        let seg = r.circle(centre, Vec3::z(), 1.0, true, 50.0);
+        let early = r.commanded(seg.t0 + 0.2).trans - start().trans;
+        // Counter-clockwise about +z moves −y from the −x side; clockwise moves +y.
+        assert!(early.y > 0.0, "clockwise about +z from −x side moves +y: {early:?}");
+    }
+
+    #[test]
+    fn move_c_passes_through_via() {
+        let mut r = Robot::new(start(), quiet(), 3);
+        let via = Pose::new(start().trans + Vec3::new(10.0, 10.0, 0.0), start().rot);
+        let to = Pose::new(start().trans + Vec3::new(20.0, 0.0, 0.0), start().rot);
+        let seg = r.move_c(via, to, 50.0);
+        assert!((r.commanded(seg.t1).trans - to.trans).norm() < 1e-9);
+        let min = (0..=1000)
+            .map(|k| (r.commanded(seg.t1 * k as f64 / 1000.0).trans - via.trans).norm())
+            .fold(f64::INFINITY, f64::min);
+        assert!(min < 0.05, "closest approach to via {min}");
+        // Half circle of radius 10.
+        assert!((seg.t1 - (std::f64::consts::PI * 10.0 / 50.0 + 50.0 / 2000.0)).abs() < 1e-9);
+    }
+
+    #[test]
+    fn collinear_move_c_becomes_a_line_and_nan_is_refused() {
+        let mut r = Robot::new(start(), quiet(), 3);
+        let via = Pose::new(start().trans + Vec3::new(10.0, 0.0, 0.0), start().rot);
+        let to = Pose::new(start().trans + Vec3::new(20.0, 0.0, 0.0), start().rot);
+        let seg = r.move_c(via, to, 50.0);
+        assert!(matches!(seg.path, Path::Line { .. }));
+        let bad = Pose::new(Vec3::new(f64::NAN, 0.0, 0.0), start().rot);
+        let seg = r.move_l(bad, 50.0);
+        assert_eq!(seg.t1, seg.t0);
+        assert!(r.commanded(1e6).trans.iter().all(|c| c.is_finite()));
+        let seg = r.move_l(to, f64::NAN);
+        assert!(seg.t1 >= seg.t0);
+    }
+
+    #[test]
+    fn actual_stays_within_a_few_repeatabilities() {
+        let p = RobotParams::default();
+        let mut r = Robot::new(start(), p, 7);
+        for k in 0..20 {
+            let target = Pose::new(
+                start().trans + Vec3::new(10.0 * k as f64, (k % 3) as f64 * 20.0, 0.0),
+                start().rot,
+            );
+            r.move_l(target, 200.0);
+            r.wait(0.3);
+        }
+        let mut max_dev: f64 = 0.0;
+        let mut max_settled: f64 = 0.0;
+        let n = 20_000;
+        for k in 0..n {
+            let t = r.now() * k as f64 / n as f64;
+            let d = (r.actual(t).trans - r.commanded(t).trans).norm();
+            max_dev = max_dev.max(d);
+            if !r.is_moving(t) {
+                let since_stop = r
+                    .segments()
+                    .iter()
+                    .filter(|s| s.moves() && s.t1 <= t)
+                    .map(|s| t - s.t1)
+                    .fold(f64::INFINITY, f64::min);
+                if since_stop > p.settle_s {
+                    max_settled = max_settled.max(d);
+                }
+            }
+        }
+        assert!(max_dev < 3.0 * p.repeatability_mm + p.settle_amplitude_mm, "{max_dev}");
+        assert!(max_settled < 2.0 * p.repeatability_mm, "{max_settled}");
+        assert!(max_settled > 0.0, "the error must exist");
+    }
+
+    #[test]
+    fn vibration_decays_within_settle_time() {
+        let p = RobotParams {
+            repeatability_mm: 0.0,
+            orientation_repeatability_deg: 0.0,
+            ..RobotParams::default()
+        };
+        let mut r = Robot::new(start(), p, 7);
+        let seg = r.move_l(Pose::new(start().trans + Vec3::x() * 100.0, start().rot), 200.0);
+        r.wait(1.0);
+        let dev = |t: f64| (r.actual(t).trans - r.commanded(t).trans).norm();
+        let early = (1..40)
+            .map(|k| dev(seg.t1 + k as f64 * 0.002))
+            .fold(0.0, f64::max);
+        assert!(early > 0.5 * p.settle_amplitude_mm, "vibration present: {early}");
+        assert!(dev(seg.t1 + p.settle_s * 0.99) < 0.011 * p.settle_amplitude_mm);
+        assert_eq!(dev(seg.t1 + p.settle_s + 0.01), 0.0);
+    }
+
+    #[test]
+    fn same_seed_same_actual_path() {
+        let plan = |seed| {
+            let mut r = Robot::new(start(), RobotParams::default(), seed);
+            r.move_l(Pose::new(start().trans + Vec3::y() * 50.0, start().rot), 100.0);
+            r.actual(0.3).trans
+        };
+        assert_eq!(plan(5), plan(5));
+        assert_ne!(plan(5), plan(6));
+    }
+
+    #[test]
+    fn controller_clock_has_ms_resolution_and_wraps() {
+        let c = ControllerClock {
+            offset_ms: CONTROLLER_CLOCK_WRAP_MS as f64 - 1.5,
+            resolution_ms: 1.0,
+        };
+        assert_eq!(c.read_ms(0.0), CONTROLLER_CLOCK_WRAP_MS - 2);
+        assert_eq!(c.read_ms(0.0004), CONTROLLER_CLOCK_WRAP_MS - 2);
+        assert_eq!(c.read_ms(0.002), 0);
+        assert_eq!(c.read_ms(f64::NAN), CONTROLLER_CLOCK_WRAP_MS - 2);
+        let d = ControllerClock::new(1);
+        assert!(d.read_ms(1.0) < CONTROLLER_CLOCK_WRAP_MS);
+    }
+
+    #[test]
+    fn link_delay_has_mean_and_floor() {
+        let mut l = LinkModel::new(3);
+        let n = 5000;
+        let ds: Vec<f64> = (0..n).map(|_| l.delay_s()).collect();
+        let mean = ds.iter().sum::<f64>() / n as f64;
+        assert!((mean - 0.007).abs() < 0.0002, "{mean}");
+        let mut tight = LinkModel::with_params(7.0, 5.0, 6.0, 3);
+        assert!((0..1000).all(|_| tight.delay_s() >= 0.006));
+    }
+
+    #[test]
+    fn io_interrupt_at_most_50_hz() {
+        let s = IoInterruptSchedule::new(200.0, 9);
+        let ts = s.times(0.0, 2.0);
+        assert!((99..=101).contains(&ts.len()), "{}", ts.len());
+        assert!(ts.windows(2).all(|w| w[1] - w[0] > 0.018));
+        assert_eq!(s.times(0.5, 1.0), s.times(0.0, 2.0).into_iter().filter(|t| (0.5..1.0).contains(t)).collect::<Vec<_>>());
+    }
+}
