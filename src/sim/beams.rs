@@ -184,7 +184,13 @@ impl UTool {
             return None;
         }
         let w = b1.emitter - b2.emitter;
-        let (a, b, c, d, e) = (d1.dot(&d1), d1.dot(&d2), d2.dot(&d2), d1.dot(&w), d2.dot(&w));
+        let (a, b, c, d, e) = (
+            d1.dot(&d1),
+            d1.dot(&d2),
+            d2.dot(&d2),
+            d1.dot(&w),
+            d2.dot(&w),
+        );
         let den = a * c - b * b;
         let s = (b * e - c * d) / den;
         let t = (a * e - b * d) / den;
@@ -219,7 +225,13 @@ impl UTool {
     }
 
     /// Walks `[t0, t1]` with the clearance function, applying the hysteresis band.
-    fn scan(&self, t0: f64, t1: f64, radius: f64, clearance: impl Fn(f64) -> [f64; 2]) -> Vec<BeamEdge> {
+    fn scan(
+        &self,
+        t0: f64,
+        t1: f64,
+        radius: f64,
+        clearance: impl Fn(f64) -> [f64; 2],
+    ) -> Vec<BeamEdge> {
         let mut edges = Vec::new();
         if !(t0.is_finite() && t1.is_finite() && t1 > t0 && radius.is_finite()) {
             return edges;
@@ -246,7 +258,9 @@ impl UTool {
                     None
                 };
                 if let Some(pred) = crosses {
-                    let tc = bisect(t_prev, t, |s| pred(clearance(s).get(i).copied().unwrap_or(f64::INFINITY)));
+                    let tc = bisect(t_prev, t, |s| {
+                        pred(clearance(s).get(i).copied().unwrap_or(f64::INFINITY))
+                    });
                     *blocked = !*blocked;
                     edges.push(BeamEdge {
                         t: tc + self.response_s,
@@ -355,7 +369,11 @@ mod tests {
         let edges = u.edges(&robot, &rod(), seg.t0, seg.t1);
         assert_eq!(edges.len(), 8, "{edges:?}");
         for beam in [1, 2] {
-            let states: Vec<bool> = edges.iter().filter(|e| e.beam == beam).map(|e| e.blocked).collect();
+            let states: Vec<bool> = edges
+                .iter()
+                .filter(|e| e.beam == beam)
+                .map(|e| e.blocked)
+                .collect();
             assert_eq!(states, vec![true, false, true, false]);
         }
         // Two loops: sixteen.
@@ -368,7 +386,7 @@ mod tests {
         let c = Vec3::new(650.0, 300.0, 350.0);
         let u = utool(c);
         let n = Vec3::new(1.0, -1.0, 0.0).normalize(); // ⟂ beam 1, along beam 2
-        // Cross beam 1 30 mm from the crossing, along beam 1, so beam 2 stays clear.
+                                                       // Cross beam 1 30 mm from the crossing, along beam 1, so beam 2 stays clear.
         let on_beam = c + Vec3::new(1.0, 1.0, 0.0).normalize() * 30.0;
         let a = on_beam - n * 20.0 * sign + Vec3::z() * 90.0;
         let b = on_beam + n * 20.0 * sign + Vec3::z() * 90.0;
@@ -379,7 +397,11 @@ mod tests {
         let at = |e: &BeamEdge| robot.actual(e.t - u.response_s).trans - Vec3::z() * 90.0;
         let (p_block, p_clear) = (at(&edges[0]), at(&edges[1]));
         assert!(edges[0].blocked && !edges[1].blocked);
-        (p_block, p_clear, ((p_block + p_clear) * 0.5 - on_beam).dot(&n) * sign)
+        (
+            p_block,
+            p_clear,
+            ((p_block + p_clear) * 0.5 - on_beam).dot(&n) * sign,
+        )
     }
 
     #[test]
@@ -387,7 +409,11 @@ mod tests {
         let (b1, c1, shift1) = pass(1.0);
         let (b2, c2, shift2) = pass(-1.0);
         // The chord between block and clear is 2r: the band is symmetric about r.
-        assert!(((c1 - b1).norm() - 12.0).abs() < 1e-3, "{}", (c1 - b1).norm());
+        assert!(
+            ((c1 - b1).norm() - 12.0).abs() < 1e-3,
+            "{}",
+            (c1 - b1).norm()
+        );
         assert!(((c2 - b2).norm() - 12.0).abs() < 1e-3);
         // Each pass's midpoint lags by h/2 in its direction of motion (the report's
         // 50 µm difference between approach directions); the pair is unbiased.

@@ -18,7 +18,7 @@ use crate::sim::robot::Robot;
 use crate::sim::scene::Scene;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use rand_distr::{Distribution, StandardNormal};
+use rand_distr::StandardNormal;
 use std::collections::VecDeque;
 use std::f64::consts::PI;
 
@@ -77,7 +77,7 @@ pub struct LaserParams {
     /// Below this fraction of the light of a full, square-on spot there is no reading.
     pub min_light_fraction: f64,
     /// Largest glint a sub-ray beyond the detecting angle returns, as a fraction of a
-    /// square-on sub-ray's light.
+    /// square-on sub-ray's light (each glint is this times u², u uniform in [0, 1)).
     pub glint_max_fraction: f64,
     /// Error of a glint's distance (1σ), mm.
     pub glint_sigma_mm: f64,
@@ -157,7 +157,10 @@ impl LaserMount {
         let from_dir = rot_with_z_along(&self.dir_e).ok()?;
         let rot = to_beam * from_dir.inverse();
         let trans = spot_b - rot * (self.origin_e + self.dir_e * standoff);
-        trans.iter().all(|c| c.is_finite()).then(|| Pose::new(trans, rot))
+        trans
+            .iter()
+            .all(|c| c.is_finite())
+            .then(|| Pose::new(trans, rot))
     }
 }
 
@@ -325,7 +328,8 @@ impl LaserModel {
                 light += w * cos_inc;
                 weighted += w * cos_inc * hit.distance;
             } else {
-                let g = w * p.glint_max_fraction * self.rng.gen::<f64>();
+                let u: f64 = self.rng.gen();
+                let g = w * p.glint_max_fraction * u * u;
                 let err: f64 = self.rng.sample::<f64, _>(StandardNormal) * p.glint_sigma_mm;
                 light += g;
                 weighted += g * (hit.distance + err);
@@ -356,7 +360,12 @@ impl LaserModel {
     }
 
     /// [`Self::output`] with any flange trajectory (e.g. a fixed pose in tests).
-    pub fn output_with(&mut self, t: f64, flange_at: &dyn Fn(f64) -> Pose, scene: &Scene) -> Reading {
+    pub fn output_with(
+        &mut self,
+        t: f64,
+        flange_at: &dyn Fn(f64) -> Pose,
+        scene: &Scene,
+    ) -> Reading {
         let p = self.params;
         let period = p.sampling_period_s.max(1e-6);
         if !t.is_finite() {
@@ -370,7 +379,10 @@ impl LaserModel {
         {
             self.window.clear();
         }
-        let start = self.window.back().map_or(first, |(k, _)| (*k + 1).max(first));
+        let start = self
+            .window
+            .back()
+            .map_or(first, |(k, _)| (*k + 1).max(first));
         for k in start..=last {
             let ts = self.grid_phase_s + k as f64 * period;
             let r = self.sample(ts, &flange_at(ts), scene);
@@ -475,7 +487,12 @@ mod tests {
             let f = flange_for(l);
             assert!((laser.ideal_distance(&f, &scene).unwrap() - l).abs() < 1e-9);
             let xs: Vec<f64> = (0..2000)
-                .map(|k| laser.sample(k as f64 * 0.0005, &f, &scene).distance().unwrap())
+                .map(|k| {
+                    laser
+                        .sample(k as f64 * 0.0005, &f, &scene)
+                        .distance()
+                        .unwrap()
+                })
                 .collect();
             let (m, s) = stats(&xs);
             assert!((m - l).abs() < bound + 0.005, "mean {m} at {l}");
@@ -490,7 +507,12 @@ mod tests {
         let mut laser = LaserModel::new(mount(), LaserParams::default(), 5);
         // Outputs spaced by more than the noise correlation time.
         let xs: Vec<f64> = (0..600)
-            .map(|k| laser.output_with(k as f64 * 0.3, &|_| f, &scene).distance().unwrap())
+            .map(|k| {
+                laser
+                    .output_with(k as f64 * 0.3, &|_| f, &scene)
+                    .distance()
+                    .unwrap()
+            })
             .collect();
         let (_, s) = stats(&xs);
         assert!((s - 0.010).abs() < 0.002, "standard-averaged σ {s}");
@@ -500,9 +522,18 @@ mod tests {
     fn out_of_range_gives_no_reading() {
         let scene = plate(250.0);
         let mut laser = LaserModel::new(mount(), LaserParams::default(), 6);
-        assert_eq!(laser.sample(0.0, &flange_for(110.0), &scene), Reading::OutOfRange);
-        assert_eq!(laser.sample(0.0, &flange_for(60.0), &scene), Reading::OutOfRange);
-        assert_eq!(laser.sample(0.0, &flange_for(85.0), &Scene::new()), Reading::NoTarget);
+        assert_eq!(
+            laser.sample(0.0, &flange_for(110.0), &scene),
+            Reading::OutOfRange
+        );
+        assert_eq!(
+            laser.sample(0.0, &flange_for(60.0), &scene),
+            Reading::OutOfRange
+        );
+        assert_eq!(
+            laser.sample(0.0, &flange_for(85.0), &Scene::new()),
+            Reading::NoTarget
+        );
     }
 
     #[test]
@@ -516,7 +547,9 @@ mod tests {
         let spot = Vec3::new(800.0, 0.0, 250.0);
         let origin = spot - beam * 85.0;
         let flange = Pose::new(origin - rot * mount().origin_e, rot);
-        let rs: Vec<Reading> = (0..500).map(|k| laser.sample(k as f64 * 1e-3, &flange, &scene)).collect();
+        let rs: Vec<Reading> = (0..500)
+            .map(|k| laser.sample(k as f64 * 1e-3, &flange, &scene))
+            .collect();
         let lost = rs.iter().filter(|r| r.distance().is_none()).count();
         let vals: Vec<f64> = rs.iter().filter_map(|r| r.distance()).collect();
         assert!(lost > 100, "many lost: {lost}");
@@ -556,20 +589,30 @@ mod tests {
         let at = |x: f64| Pose::new(Vec3::new(800.0 + x, 0.0, 310.0 + 60.0 + 85.0), down());
         let mut read = |x: f64| laser.sample(0.0, &at(x), &scene).distance().unwrap();
         assert!((read(15.0) - 85.0).abs() < 1e-9, "flat far from the edge");
-        assert!((read(19.0) - 85.0).abs() < 1e-9, "spot fully inside at 1 mm");
+        assert!(
+            (read(19.0) - 85.0).abs() < 1e-9,
+            "spot fully inside at 1 mm"
+        );
         // On the bevel beyond the spot: slope 1 (45°).
         let (a, b) = (read(21.5), read(23.0));
-        assert!(((b - a) / 1.5 - 1.0).abs() < 1e-6, "45° slope {a} {b}");
-        assert!((read(22.0) - 87.0).abs() < 1e-6);
+        // (within the cone's curvature across the spot's minor axis, ~1 µm)
+        assert!(((b - a) / 1.5 - 1.0).abs() < 2e-3, "45° slope {a} {b}");
+        assert!((read(22.0) - 87.0).abs() < 2e-3);
         // At the edge the corner is blurred: above the sharp corner, by a fraction of the
         // spot size.
         let corner = read(20.0);
-        assert!(corner > 85.01 && corner < 85.0 + 0.625, "blurred corner {corner}");
+        assert!(
+            corner > 85.01 && corner < 85.0 + 0.625,
+            "blurred corner {corner}"
+        );
         let blur_start = (0..200)
             .map(|i| 18.0 + i as f64 * 0.01)
             .find(|x| read(*x) > 85.0 + 1e-6)
             .unwrap();
-        assert!((20.0 - blur_start - 0.625).abs() < 0.02, "blur starts one semi-axis before: {blur_start}");
+        assert!(
+            (20.0 - blur_start - 0.625).abs() < 0.02,
+            "blur starts one semi-axis before: {blur_start}"
+        );
     }
 
     #[test]
@@ -598,11 +641,18 @@ mod tests {
         let mut laser = LaserModel::new(mount(), params, 9);
         let t = 0.5 * (seg.t0 + seg.t1);
         let out = laser.output(t, &robot, &scene).distance().unwrap();
-        let now = laser.sample(t, &robot.actual(t), &scene).distance().unwrap();
+        let now = laser
+            .sample(t, &robot.actual(t), &scene)
+            .distance()
+            .unwrap();
         // Moving away at 60 mm/s; the window centre is (N+1)/2 samples + switching back.
         let lag = (16.0 + 1.0) / 2.0 * 0.0005 + 0.002;
         assert!(out < now, "output lags");
-        assert!(((now - out) / 60.0 - lag).abs() < 0.0006, "lag {}", (now - out) / 60.0);
+        assert!(
+            ((now - out) / 60.0 - lag).abs() < 0.0006,
+            "lag {}",
+            (now - out) / 60.0
+        );
     }
 
     #[test]
@@ -611,7 +661,9 @@ mod tests {
         let f = flange_for(85.0);
         let run = |seed| {
             let mut l = LaserModel::new(mount(), LaserParams::default(), seed);
-            (0..10).map(|k| l.sample(k as f64 * 1e-3, &f, &scene)).collect::<Vec<_>>()
+            (0..10)
+                .map(|k| l.sample(k as f64 * 1e-3, &f, &scene))
+                .collect::<Vec<_>>()
         };
         assert_eq!(run(1), run(1));
         assert_ne!(run(1), run(2));

@@ -252,7 +252,11 @@ impl Segment {
             .start
             .rot
             .try_slerp(&self.end.rot, f, 1e-12)
-            .unwrap_or(if f < 0.5 { self.start.rot } else { self.end.rot });
+            .unwrap_or(if f < 0.5 {
+                self.start.rot
+            } else {
+                self.end.rot
+            });
         Pose::new(trans, rot)
     }
 
@@ -543,7 +547,10 @@ impl Robot {
         let from = if i == 0 {
             self.initial_error
         } else {
-            self.errors.get(i - 1).copied().unwrap_or(self.initial_error)
+            self.errors
+                .get(i - 1)
+                .copied()
+                .unwrap_or(self.initial_error)
         };
         let b = smoothstep(seg.fraction(t));
         TargetError {
@@ -598,7 +605,9 @@ fn pose_is_finite(p: &Pose) -> bool {
 
 fn draw_target_error(p: &RobotParams, rng: &mut ChaCha8Rng) -> TargetError {
     let pos_sigma = (p.repeatability_mm / 3.0).max(0.0);
-    let rot_sigma = (p.orientation_repeatability_deg / 3.0).max(0.0).to_radians();
+    let rot_sigma = (p.orientation_repeatability_deg / 3.0)
+        .max(0.0)
+        .to_radians();
     let mut draw = |sigma: f64| -> Vec3 {
         match Normal::new(0.0, sigma) {
             Ok(n) if sigma > 0.0 => Vec3::new(n.sample(rng), n.sample(rng), n.sample(rng)),
@@ -624,8 +633,9 @@ fn arc_through(a: &Vec3, b: &Vec3, c: &Vec3) -> Option<Path> {
     let u_ = a - c;
     let v_ = b - c;
     let uxv = u_.cross(&v_);
-    let centre =
-        c + (v_ * u_.norm_squared() - u_ * v_.norm_squared()).cross(&uxv) / (2.0 * uxv.norm_squared());
+    let centre = c
+        + (v_ * u_.norm_squared() - u_ * v_.norm_squared()).cross(&uxv)
+            / (2.0 * uxv.norm_squared());
     let radius = (a - centre).norm();
     let u = (a - centre) / radius;
     let w = n.cross(&u);
@@ -761,7 +771,9 @@ impl IoInterruptSchedule {
         if !(t0.is_finite() && t1.is_finite() && t1 > t0 && self.period_s > 0.0) {
             return Vec::new();
         }
-        let k0 = ((t0 - self.phase_s - self.jitter_s) / self.period_s).floor().max(0.0) as u64;
+        let k0 = ((t0 - self.phase_s - self.jitter_s) / self.period_s)
+            .floor()
+            .max(0.0) as u64;
         let mut out = Vec::new();
         let mut k = k0;
         loop {
@@ -778,7 +790,8 @@ impl IoInterruptSchedule {
     }
 
     fn tick(&self, k: u64) -> f64 {
-        let mut rng = ChaCha8Rng::seed_from_u64(self.seed.wrapping_add(k.wrapping_mul(0x9e37_79b9)));
+        let mut rng =
+            ChaCha8Rng::seed_from_u64(self.seed.wrapping_add(k.wrapping_mul(0x9e37_79b9)));
         let j = if self.jitter_s > 0.0 {
             rng.gen_range(-self.jitter_s..self.jitter_s)
         } else {
@@ -803,7 +816,10 @@ mod tests {
     }
 
     fn start() -> Pose {
-        Pose::new(Vec3::new(800.0, 0.0, 500.0), rot_from_euler_zyx_deg(0.0, 180.0, 0.0))
+        Pose::new(
+            Vec3::new(800.0, 0.0, 500.0),
+            rot_from_euler_zyx_deg(0.0, 180.0, 0.0),
+        )
     }
 
     #[test]
@@ -877,7 +893,10 @@ mod tests {
         let seg = r.circle(centre, Vec3::z(), 1.0, true, 50.0);
         let early = r.commanded(seg.t0 + 0.2).trans - start().trans;
         // Counter-clockwise about +z moves −y from the −x side; clockwise moves +y.
-        assert!(early.y > 0.0, "clockwise about +z from −x side moves +y: {early:?}");
+        assert!(
+            early.y > 0.0,
+            "clockwise about +z from −x side moves +y: {early:?}"
+        );
     }
 
     #[test]
@@ -941,7 +960,10 @@ mod tests {
                 }
             }
         }
-        assert!(max_dev < 3.0 * p.repeatability_mm + p.settle_amplitude_mm, "{max_dev}");
+        assert!(
+            max_dev < 3.0 * p.repeatability_mm + p.settle_amplitude_mm,
+            "{max_dev}"
+        );
         assert!(max_settled < 2.0 * p.repeatability_mm, "{max_settled}");
         assert!(max_settled > 0.0, "the error must exist");
     }
@@ -954,13 +976,19 @@ mod tests {
             ..RobotParams::default()
         };
         let mut r = Robot::new(start(), p, 7);
-        let seg = r.move_l(Pose::new(start().trans + Vec3::x() * 100.0, start().rot), 200.0);
+        let seg = r.move_l(
+            Pose::new(start().trans + Vec3::x() * 100.0, start().rot),
+            200.0,
+        );
         r.wait(1.0);
         let dev = |t: f64| (r.actual(t).trans - r.commanded(t).trans).norm();
         let early = (1..40)
             .map(|k| dev(seg.t1 + k as f64 * 0.002))
             .fold(0.0, f64::max);
-        assert!(early > 0.5 * p.settle_amplitude_mm, "vibration present: {early}");
+        assert!(
+            early > 0.5 * p.settle_amplitude_mm,
+            "vibration present: {early}"
+        );
         assert!(dev(seg.t1 + p.settle_s * 0.99) < 0.011 * p.settle_amplitude_mm);
         assert_eq!(dev(seg.t1 + p.settle_s + 0.01), 0.0);
     }
@@ -969,7 +997,10 @@ mod tests {
     fn same_seed_same_actual_path() {
         let plan = |seed| {
             let mut r = Robot::new(start(), RobotParams::default(), seed);
-            r.move_l(Pose::new(start().trans + Vec3::y() * 50.0, start().rot), 100.0);
+            r.move_l(
+                Pose::new(start().trans + Vec3::y() * 50.0, start().rot),
+                100.0,
+            );
             r.actual(0.3).trans
         };
         assert_eq!(plan(5), plan(5));
@@ -1007,6 +1038,12 @@ mod tests {
         let ts = s.times(0.0, 2.0);
         assert!((99..=101).contains(&ts.len()), "{}", ts.len());
         assert!(ts.windows(2).all(|w| w[1] - w[0] > 0.018));
-        assert_eq!(s.times(0.5, 1.0), s.times(0.0, 2.0).into_iter().filter(|t| (0.5..1.0).contains(t)).collect::<Vec<_>>());
+        assert_eq!(
+            s.times(0.5, 1.0),
+            s.times(0.0, 2.0)
+                .into_iter()
+                .filter(|t| (0.5..1.0).contains(t))
+                .collect::<Vec<_>>()
+        );
     }
 }

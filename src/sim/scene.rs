@@ -115,7 +115,11 @@ fn frustum_hit(a: [f64; 2], b: [f64; 2], o: &Vec3, d: &Vec3) -> Option<(f64, Vec
             [Some(s1.min(s2)), Some(s1.max(s2))]
         }
     };
-    let s = roots.into_iter().flatten().filter(|s| valid(*s)).min_by(f64::total_cmp)?;
+    let s = roots
+        .into_iter()
+        .flatten()
+        .filter(|s| valid(*s))
+        .min_by(f64::total_cmp)?;
     let p = o + d * s;
     let rho = (p.x * p.x + p.y * p.y).sqrt();
     let n = if rho > 1e-12 {
@@ -189,7 +193,8 @@ impl BevelledCylinder {
 
     /// The centre of the inner round face (the centre of the inner edge circle), B.
     pub fn top_centre(&self) -> Vec3 {
-        self.frame.transform_point(&Vec3::new(0.0, 0.0, self.height))
+        self.frame
+            .transform_point(&Vec3::new(0.0, 0.0, self.height))
     }
 
     /// The axis direction (up), B.
@@ -232,7 +237,8 @@ pub struct Blisk {
 impl Blisk {
     /// The centre of the inner circle (top edge of the hole), B.
     pub fn inner_circle_centre(&self) -> Vec3 {
-        self.frame.transform_point(&Vec3::new(0.0, 0.0, self.thickness))
+        self.frame
+            .transform_point(&Vec3::new(0.0, 0.0, self.thickness))
     }
 
     /// The axis (up), B.
@@ -391,7 +397,11 @@ impl Scene {
 }
 
 fn hit(s: f64, origin: &Vec3, dir: &Vec3, normal: Vec3) -> Hit {
-    let n = if normal.dot(dir) > 0.0 { -normal } else { normal };
+    let n = if normal.dot(dir) > 0.0 {
+        -normal
+    } else {
+        normal
+    };
     Hit {
         distance: s,
         point: origin + dir * s,
@@ -431,7 +441,9 @@ mod tests {
 
     #[test]
     fn bevelled_cylinder_profile_top_bevel_side() {
-        let s = Scene::new().with(table()).with(Object::Revolved(calibrator().solid()));
+        let s = Scene::new()
+            .with(table())
+            .with(Object::Revolved(calibrator().solid()));
         let down = -Vec3::z();
         let at = |x: f64| s.raycast(Vec3::new(800.0 + x, 0.0, 400.0), down).unwrap();
         // Inner round: z = 310.
@@ -469,14 +481,20 @@ mod tests {
             face_errors: [FaceError::default(); 6],
         };
         let s = Scene::new().with(Object::Convex(ingot.solid()));
-        let h = s.raycast(Vec3::new(800.0, -150.0, 500.0), -Vec3::z()).unwrap();
+        let h = s
+            .raycast(Vec3::new(800.0, -150.0, 500.0), -Vec3::z())
+            .unwrap();
         assert!((h.distance - 150.0).abs() < 1e-9);
-        let f = s.raycast(Vec3::new(600.0, -150.0, 300.0), Vec3::x()).unwrap();
+        let f = s
+            .raycast(Vec3::new(600.0, -150.0, 300.0), Vec3::x())
+            .unwrap();
         assert!((f.distance - 150.0).abs() < 1e-9 && (f.normal + Vec3::x()).norm() < 1e-12);
         assert!(s.raycast(Vec3::new(600.0, 0.0, 300.0), Vec3::x()).is_none());
         ingot.face_errors[5].offset_mm = 0.02;
         let s = Scene::new().with(Object::Convex(ingot.solid()));
-        let h = s.raycast(Vec3::new(800.0, -150.0, 500.0), -Vec3::z()).unwrap();
+        let h = s
+            .raycast(Vec3::new(800.0, -150.0, 500.0), -Vec3::z())
+            .unwrap();
         assert!((h.distance - 149.98).abs() < 1e-9);
     }
 
@@ -492,8 +510,14 @@ mod tests {
             thickness: 30.0,
         };
         let s = Scene::new().with(table()).with(Object::Revolved(b.solid()));
-        let at = |x: f64| s.raycast(Vec3::new(850.0 + x, 200.0, 350.0), -Vec3::z()).unwrap();
-        assert!((at(30.0).distance - 100.0).abs() < 1e-9, "table in the hole");
+        let at = |x: f64| {
+            s.raycast(Vec3::new(850.0 + x, 200.0, 350.0), -Vec3::z())
+                .unwrap()
+        };
+        assert!(
+            (at(30.0).distance - 100.0).abs() < 1e-9,
+            "table in the hole"
+        );
         assert!((at(43.0).distance - 70.0).abs() < 1e-9, "flat ring");
         let slope = at(48.0);
         let incidence = slope.normal.dot(&Vec3::z()).acos().to_degrees();

@@ -313,7 +313,11 @@ fn random_unit(rng: &mut ChaCha8Rng) -> Vec3 {
 
 /// A unit vector perpendicular to `v`, uniformly around it.
 fn random_perpendicular(v: &Vec3, rng: &mut ChaCha8Rng) -> Vec3 {
-    let helper = if v.x.abs() < 0.9 { Vec3::x() } else { Vec3::y() };
+    let helper = if v.x.abs() < 0.9 {
+        Vec3::x()
+    } else {
+        Vec3::y()
+    };
     let a = v.cross(&helper).normalize();
     let b = v.cross(&a);
     let phi = rng.gen_range(0.0..TAU);
@@ -351,16 +355,17 @@ fn perturb_standing(
     Pose::new(frame.trans + shift, t * yaw * frame.rot)
 }
 
+/// Half the diagonal of each face (−x, +x, −y, +y, −z, +z): the farthest a point of the
+/// face is from its centre, mm.
+pub fn face_half_diagonals(dims: &Vec3) -> [f64; 6] {
+    let h = |a: f64, b: f64| 0.5 * (a * a + b * b).sqrt();
+    let (x, y, z) = (h(dims.y, dims.z), h(dims.x, dims.z), h(dims.x, dims.y));
+    [x, x, y, y, z, z]
+}
+
 fn perturb_ingot(n: &Ingot, rng: &mut ChaCha8Rng) -> Ingot {
     let frame = perturb_standing(&n.frame, 1.0, 3.0, 0.3, rng);
-    let sizes = [
-        n.dims.y.min(n.dims.z),
-        n.dims.y.min(n.dims.z),
-        n.dims.x.min(n.dims.z),
-        n.dims.x.min(n.dims.z),
-        n.dims.x.min(n.dims.y),
-        n.dims.x.min(n.dims.y),
-    ];
+    let sizes = face_half_diagonals(&n.dims);
     let normals = [
         -Vec3::x(),
         Vec3::x(),
@@ -374,7 +379,7 @@ fn perturb_ingot(n: &Ingot, rng: &mut ChaCha8Rng) -> Ingot {
         // Offset and tilt share the tolerance: the face stays within ±0.02 mm of the
         // CAD plane over its extent.
         let offset = rng.gen_range(-0.5..0.5) * INGOT_TOLERANCE_MM;
-        let tilt_rad = rng.gen_range(0.0..0.5) * INGOT_TOLERANCE_MM / (0.5 * size.max(1.0));
+        let tilt_rad = rng.gen_range(0.0..0.5) * INGOT_TOLERANCE_MM / size.max(1.0);
         e.offset_mm = offset;
         e.tilt = random_perpendicular(&normal, rng) * tilt_rad;
     }
@@ -421,7 +426,8 @@ fn perturb_rod(
     rng: &mut ChaCha8Rng,
 ) -> Rod {
     let dir = tilt(&n.dir_e, rng.gen_range(0.0..max_tilt_deg), rng) * n.dir_e;
-    let root = n.axis_point_e + random_perpendicular(&n.dir_e, rng) * rng.gen_range(0.0..max_radial_mm);
+    let root =
+        n.axis_point_e + random_perpendicular(&n.dir_e, rng) * rng.gen_range(0.0..max_radial_mm);
     let length = (n.tip_e - n.axis_point_e).norm() + rng.gen_range(-length_tol_mm..length_tol_mm);
     Rod {
         axis_point_e: root,
@@ -458,7 +464,11 @@ mod tests {
     fn deterministic_per_seed() {
         assert_eq!(Truth::draw(11), Truth::draw(11));
         assert_ne!(Truth::draw(11).0, Truth::draw(12).0);
-        assert_eq!(Truth::draw(11).1, Truth::draw(12).1, "nominal does not depend on the seed");
+        assert_eq!(
+            Truth::draw(11).1,
+            Truth::draw(12).1,
+            "nominal does not depend on the seed"
+        );
     }
 
     #[test]
@@ -467,16 +477,32 @@ mod tests {
             let (t, n) = Truth::draw(seed);
             let dl = (t.laser_mount.origin_e - n.laser_mount.origin_e).norm();
             let al = angle_between_vectors_deg(&t.laser_mount.dir_e, &n.laser_mount.dir_e);
-            assert!((1.0..=2.0).contains(&dl) && (1.0..=2.0).contains(&al), "laser {dl} {al}");
+            assert!(
+                (1.0..=2.0).contains(&dl) && (1.0..=2.0).contains(&al),
+                "laser {dl} {al}"
+            );
             let dc = (t.cylinder.frame.trans - n.cylinder.frame.trans).norm();
-            assert!((1.0..=3.0).contains(&dc) && angle_between_vectors_deg(&t.cylinder.axis(), &Vec3::z()) <= 1.0);
+            assert!(
+                (1.0..=3.0).contains(&dc)
+                    && angle_between_vectors_deg(&t.cylinder.axis(), &Vec3::z()) <= 1.0
+            );
             let db = (t.blisk.frame.trans - n.blisk.frame.trans).norm();
-            assert!((1.0..=3.0).contains(&db) && angle_between_vectors_deg(&t.blisk.axis(), &Vec3::z()) <= 0.5);
+            assert!(
+                (1.0..=3.0).contains(&db)
+                    && angle_between_vectors_deg(&t.blisk.axis(), &Vec3::z()) <= 0.5
+            );
             let di = (t.ingot.frame.trans - n.ingot.frame.trans).norm();
             assert!((1.0..=3.0).contains(&di));
             assert!(t.ingot.frame.rot.angle_to(&n.ingot.frame.rot).to_degrees() <= 3.1);
-            for (e, face) in t.ingot.face_errors.iter().zip([80.0, 80.0, 100.0, 100.0, 100.0, 100.0]) {
-                assert!(e.offset_mm.abs() + e.tilt.norm() * face <= INGOT_TOLERANCE_MM + 1e-12);
+            for (e, half_diag) in t
+                .ingot
+                .face_errors
+                .iter()
+                .zip(face_half_diagonals(&n.ingot.dims))
+            {
+                assert!(
+                    e.offset_mm.abs() + e.tilt.norm() * half_diag <= INGOT_TOLERANCE_MM + 1e-12
+                );
             }
             let (cross, gap) = t.utool.crossing().unwrap();
             assert!((gap - UTOOL_BEAM_OFFSET_MM).abs() < 1e-6, "gap {gap}");
@@ -496,7 +522,11 @@ mod tests {
         let mut laser = LaserModel::new(t.laser_mount, LaserParams::default(), 3);
         let mut check = |spot: Vec3, beam: Vec3, what: &str| {
             let flange = n.laser_mount.flange_for(&spot, &beam, 85.0).unwrap();
-            assert!(in_reach(&flange.trans), "{what}: flange {:?} out of reach", flange.trans);
+            assert!(
+                in_reach(&flange.trans),
+                "{what}: flange {:?} out of reach",
+                flange.trans
+            );
             let r = laser.sample(0.0, &flange, &scene);
             let d = r.distance().unwrap_or_else(|| panic!("{what}: {r:?}"));
             assert!((d - 85.0).abs() < 12.0, "{what}: {d}");
@@ -512,14 +542,23 @@ mod tests {
         // Through the blisk's hole the table reads about 30 mm farther, still in range.
         let flange = n
             .laser_mount
-            .flange_for(&(n.blisk.inner_circle_centre() + Vec3::y() * 5.0), &-Vec3::z(), 70.0)
+            .flange_for(
+                &(n.blisk.inner_circle_centre() + Vec3::y() * 5.0),
+                &-Vec3::z(),
+                70.0,
+            )
             .unwrap();
-        assert!(matches!(laser.sample(0.0, &flange, &scene), Reading::Valid(d) if (d - 100.0).abs() < 5.0));
+        assert!(
+            matches!(laser.sample(0.0, &flange, &scene), Reading::Valid(d) if (d - 100.0).abs() < 5.0)
+        );
         // The U-tool crossing and the rod: flange 100 mm above the crossing minus 10.
         let flange_u = n.utool.crossing + Vec3::z() * 90.0;
         assert!(in_reach(&flange_u));
         let down = rot_from_euler_zyx_deg(0.0, 180.0, 0.0);
-        let rod_b = t.rod.in_base(&Pose::new(t.utool.crossing().unwrap().0 + Vec3::z() * 90.0, down));
+        let rod_b = t.rod.in_base(&Pose::new(
+            t.utool.crossing().unwrap().0 + Vec3::z() * 90.0,
+            down,
+        ));
         assert_eq!(t.utool.blocked(&rod_b), [true, true]);
     }
 }
