@@ -1,20 +1,84 @@
-//! The OPTEX laser over tokio-serial: polled and continuous modes, resync, reopen with
-//! back-off (filled by the sensors work).
+//! The laser over tokio-serial: opens the port (tolerating ptys that refuse a baud
+//! rate), runs the polled (request/reply, one request in flight) or continuous mode,
+//! stamps each reply at receipt with the injected [`Clock`] less the configured response
+//! and averaging delays, resynchronises after garbage, drops stale bytes, treats a 0-byte
+//! read as a hang-up and reopens with back-off. Every one of these is logged.
+//!
+//! The bytes' meaning is the codec's ([`crate::sensor::optex`]); this module must not
+//! parse frames itself.
 
-use crate::sensor::LaserReading;
+use crate::sensor::optex::{Decoded, LaserCodec, OptexCodec, OptexFrameConfig};
+use crate::sensor::{LaserReading, Reading};
 use crate::shell::clock::Clock;
+use crate::time::{from_ms, Nanos};
+use bytes::BytesMut;
 use serde::{Deserialize, Serialize};
 use std::sync::Arc;
+use std::time::Duration;
+use tokio::io::{AsyncReadExt, AsyncWriteExt};
 use tokio::sync::mpsc;
+use tokio_serial::{SerialPortBuilderExt, SerialStream};
+
+/// Line parity.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum ParityConfig {
+    /// No parity bit.
+    #[default]
+    None,
+    /// Odd parity.
+    Odd,
+    /// Even parity.
+    Even,
+}
+
+/// How readings are obtained.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum LaserMode {
+    /// One request, one reply, every `poll_period_ms`.
+    #[default]
+    Polled,
+    /// The sensor streams replies on its own (the virtual cell's sensor does).
+    Continuous,
+}
 
 /// The `[laser]` table of cellcal.toml.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct LaserConfig {
-    /// Serial device path.
+    /// Serial device path (a pty slave path works).
     pub port: String,
     /// Baud rate.
     pub baud: u32,
+    /// Data bits, 5–8.
+    pub data_bits: u8,
+    /// Parity.
+    pub parity: ParityConfig,
+    /// Stop bits, 1 or 2.
+    pub stop_bits: u8,
+    /// Polled or continuous.
+    pub mode: LaserMode,
+    /// Polled mode: time between requests, ms.
+    pub poll_period_ms: f64,
+    /// Polled mode: how long to wait for a reply, ms.
+    pub reply_timeout_ms: f64,
+    /// The sensor's response time (CD33: 5 / 12.5 / 36.5 ms by averaging), ms.
+    pub response_time_ms: f64,
+    /// Extra delay from the averaging window's centre, ms.
+    pub averaging_delay_ms: f64,
+    /// mm per count.
+    pub scale_mm_per_count: f64,
+    /// mm at count 0 (the range centre).
+    pub offset_mm: f64,
+    /// Bytes older than this when new ones arrive are dropped as stale, ms.
+    pub stale_timeout_ms: f64,
+    /// First wait before reopening the port, ms; doubles up to `reopen_backoff_max_ms`.
+    pub reopen_backoff_ms: f64,
+    /// Longest wait between reopen attempts, ms.
+    pub reopen_backoff_max_ms: f64,
+    /// Frame bytes and special counts (`[laser.frame]`).
+    pub frame: OptexFrameConfig,
 }
 
 impl Default for LaserConfig {
@@ -22,18 +86,466 @@ impl Default for LaserConfig {
         Self {
             port: "/dev/ttyUSB0".into(),
             baud: 115_200,
+            data_bits: 8,
+            parity: ParityConfig::None,
+            stop_bits: 1,
+            mode: LaserMode::Polled,
+            poll_period_ms: 2.0,
+            reply_timeout_ms: 50.0,
+            response_time_ms: 5.0,
+            averaging_delay_ms: 0.0,
+            scale_mm_per_count: 0.01,
+            offset_mm: 85.0,
+            stale_timeout_ms: 20.0,
+            reopen_backoff_ms: 100.0,
+            reopen_backoff_max_ms: 5_000.0,
+            frame: OptexFrameConfig::default(),
         }
     }
 }
 
-/// Opens the configured port and streams stamped readings into `tx` until `tx` closes.
+/// What went wrong with the laser's configuration or port.
+#[derive(Debug, thiserror::Error)]
+pub enum LaserError {
+    /// A `[laser]` value is out of range; names the key.
+    #[error("laser.{key} is invalid: {value}")]
+    BadConfig {
+        /// The key.
+        key: &'static str,
+        /// The value found.
+        value: String,
+    },
+    /// The codec refused the framing or scaling.
+    #[error(transparent)]
+    Codec(#[from] crate::sensor::optex::CodecError),
+    /// The port could not be opened.
+    #[error("cannot open laser port {port}: {reason}")]
+    Open {
+        /// The device path.
+        port: String,
+        /// Why.
+        reason: String,
+    },
+    /// Reading or writing the port failed.
+    #[error("laser port {port}: {source}")]
+    Io {
+        /// The device path.
+        port: String,
+        /// The OS error.
+        source: std::io::Error,
+    },
+    /// The port returned 0 bytes: the other end hung up or the adapter was unplugged.
+    #[error("laser port {port}: hang-up (0-byte read)")]
+    HangUp {
+        /// The device path.
+        port: String,
+    },
+    /// No reply came within `reply_timeout_ms`.
+    #[error("laser port {port}: no reply within {timeout_ms} ms")]
+    Timeout {
+        /// The device path.
+        port: String,
+        /// The timeout.
+        timeout_ms: f64,
+    },
+}
+
+impl LaserConfig {
+    /// Checks every value; the error names the key.
+    pub fn validate(&self) -> Result<(), LaserError> {
+        let bad = |key: &'static str, value: String| Err(LaserError::BadConfig { key, value });
+        if self.port.is_empty() {
+            return bad("port", "\"\"".into());
+        }
+        if self.baud == 0 {
+            return bad("baud", "0".into());
+        }
+        if !(5..=8).contains(&self.data_bits) {
+            return bad("data_bits", self.data_bits.to_string());
+        }
+        if !(1..=2).contains(&self.stop_bits) {
+            return bad("stop_bits", self.stop_bits.to_string());
+        }
+        let durations = [
+            ("poll_period_ms", self.poll_period_ms, false),
+            ("reply_timeout_ms", self.reply_timeout_ms, false),
+            ("response_time_ms", self.response_time_ms, true),
+            ("averaging_delay_ms", self.averaging_delay_ms, true),
+            ("stale_timeout_ms", self.stale_timeout_ms, false),
+            ("reopen_backoff_ms", self.reopen_backoff_ms, false),
+            ("reopen_backoff_max_ms", self.reopen_backoff_max_ms, false),
+        ];
+        for (key, v, zero_ok) in durations {
+            let ok = v.is_finite() && (v > 0.0 || (zero_ok && v == 0.0)) && v < 3.6e6;
+            if !ok {
+                return bad(key, v.to_string());
+            }
+        }
+        self.codec().map(|_| ())
+    }
+
+    /// The codec these settings describe.
+    pub fn codec(&self) -> Result<OptexCodec, LaserError> {
+        Ok(OptexCodec::new(
+            self.frame.clone(),
+            self.scale_mm_per_count,
+            self.offset_mm,
+        )?)
+    }
+
+    /// What is subtracted from the receipt time of every reading, ns.
+    pub fn stamp_correction(&self) -> Nanos {
+        from_ms(self.response_time_ms + self.averaging_delay_ms)
+    }
+
+    fn builder(&self) -> tokio_serial::SerialPortBuilder {
+        use tokio_serial::{DataBits, FlowControl, Parity, StopBits};
+        let data_bits = match self.data_bits {
+            5 => DataBits::Five,
+            6 => DataBits::Six,
+            7 => DataBits::Seven,
+            _ => DataBits::Eight,
+        };
+        let parity = match self.parity {
+            ParityConfig::None => Parity::None,
+            ParityConfig::Odd => Parity::Odd,
+            ParityConfig::Even => Parity::Even,
+        };
+        let stop_bits = if self.stop_bits == 2 {
+            StopBits::Two
+        } else {
+            StopBits::One
+        };
+        tokio_serial::new(&self.port, self.baud)
+            .data_bits(data_bits)
+            .parity(parity)
+            .stop_bits(stop_bits)
+            .flow_control(FlowControl::None)
+    }
+}
+
+/// Opens the configured port. A pseudo-terminal that refuses the line settings
+/// (tokio-serial issue 79, "Not a typewriter") is opened raw without them, with a warning.
+pub fn open_port(cfg: &LaserConfig) -> Result<SerialStream, LaserError> {
+    match cfg.builder().open_native_async() {
+        Ok(port) => Ok(port),
+        Err(e) => {
+            let first = e.to_string();
+            tracing::warn!(port = %cfg.port, error = %first, "opening with line settings failed; retrying without them (pty?)");
+            open_without_settings(&cfg.port).map_err(|second| LaserError::Open {
+                port: cfg.port.clone(),
+                reason: format!("{first}; without line settings: {second}"),
+            })
+        }
+    }
+}
+
+#[cfg(unix)]
+fn open_without_settings(path: &str) -> Result<SerialStream, String> {
+    use std::os::unix::fs::OpenOptionsExt;
+    use std::os::unix::io::{FromRawFd, IntoRawFd};
+    let file = std::fs::OpenOptions::new()
+        .read(true)
+        .write(true)
+        .custom_flags(libc::O_NOCTTY | libc::O_NONBLOCK)
+        .open(path)
+        .map_err(|e| e.to_string())?;
+    make_raw_best_effort(&file);
+    let fd = file.into_raw_fd();
+    // SAFETY: `fd` was just opened by us and ownership moves into the TTYPort.
+    let tty = unsafe { serialport::TTYPort::from_raw_fd(fd) };
+    SerialStream::try_from(tty).map_err(|e| e.to_string())
+}
+
+#[cfg(not(unix))]
+fn open_without_settings(_path: &str) -> Result<SerialStream, String> {
+    Err("only supported on unix".into())
+}
+
+/// Raw mode (no echo, no line editing) if the device takes termios at all.
+#[cfg(unix)]
+fn make_raw_best_effort(file: &std::fs::File) {
+    use std::os::unix::io::AsRawFd;
+    let fd = file.as_raw_fd();
+    let mut t = std::mem::MaybeUninit::<libc::termios>::uninit();
+    // SAFETY: `fd` is open; tcgetattr fills `t` on success, and only then is it read.
+    let ok = unsafe { libc::tcgetattr(fd, t.as_mut_ptr()) } == 0;
+    if ok {
+        // SAFETY: initialised by the successful tcgetattr above.
+        let mut t = unsafe { t.assume_init() };
+        // SAFETY: `t` is a valid termios; `fd` is open.
+        unsafe {
+            libc::cfmakeraw(&mut t);
+            libc::tcsetattr(fd, libc::TCSANOW, &t);
+        }
+    } else {
+        tracing::warn!("device takes no termios settings; using it as is");
+    }
+}
+
+/// Records the bytes crossing the line, both ways, as hex lines `tx|rx <ns> <bytes>`.
+#[derive(Debug, Default)]
+pub struct RawLog {
+    /// The recorded lines.
+    pub lines: Vec<String>,
+}
+
+impl RawLog {
+    fn record(&mut self, dir: &str, at: Nanos, bytes: &[u8]) {
+        let hex: Vec<String> = bytes.iter().map(|b| format!("{b:02X}")).collect();
+        self.lines.push(format!("{dir} {at} {}", hex.join(" ")));
+    }
+}
+
+/// Pulls every decodable item out of `buf`, logging skipped bytes; returns the readings.
+fn drain_readings(codec: &dyn LaserCodec, buf: &mut BytesMut, port: &str) -> Vec<Reading> {
+    let mut out = Vec::new();
+    while let Some(d) = codec.decode(buf) {
+        match d {
+            Decoded::Reply { reading, raw } => {
+                if let Reading::Error(code) = reading {
+                    tracing::warn!(port, code, "laser answered NAK");
+                }
+                tracing::trace!(port, raw, ?reading, "laser reply");
+                out.push(reading);
+            }
+            Decoded::Skipped { bytes, reason } => {
+                tracing::warn!(port, bytes, ?reason, "laser: dropped bytes while resynchronising");
+            }
+        }
+    }
+    out
+}
+
+/// Sends one request and waits for one reply (polled mode's unit, also `probe laser`).
+pub async fn poll_once(
+    port: &mut SerialStream,
+    cfg: &LaserConfig,
+    codec: &dyn LaserCodec,
+    clock: &dyn Clock,
+    mut raw: Option<&mut RawLog>,
+) -> Result<LaserReading, LaserError> {
+    let io = |source| LaserError::Io {
+        port: cfg.port.clone(),
+        source,
+    };
+    let request = codec.encode_request();
+    if let Some(log) = raw.as_deref_mut() {
+        log.record("tx", clock.now(), &request);
+    }
+    port.write_all(&request).await.map_err(io)?;
+    let mut buf = BytesMut::with_capacity(64);
+    let timeout = Duration::from_secs_f64(cfg.reply_timeout_ms / 1e3);
+    let wait = async {
+        let mut chunk = [0u8; 64];
+        loop {
+            let n = port.read(&mut chunk).await.map_err(io)?;
+            let now = clock.now();
+            let bytes = chunk.get(..n).unwrap_or_default();
+            if let Some(log) = raw.as_deref_mut() {
+                log.record("rx", now, bytes);
+            }
+            if n == 0 {
+                return Err(LaserError::HangUp {
+                    port: cfg.port.clone(),
+                });
+            }
+            buf.extend_from_slice(bytes);
+            if let Some(value) = drain_readings(codec, &mut buf, &cfg.port).into_iter().next() {
+                return Ok(LaserReading {
+                    stamp: now.saturating_sub(cfg.stamp_correction()),
+                    value,
+                });
+            }
+        }
+    };
+    tokio::time::timeout(timeout, wait)
+        .await
+        .unwrap_or_else(|_| {
+            Err(LaserError::Timeout {
+                port: cfg.port.clone(),
+                timeout_ms: cfg.reply_timeout_ms,
+            })
+        })
+}
+
+/// Why a session on an open port ended.
+enum SessionEnd {
+    /// The receiver went away: stop for good.
+    ReceiverClosed,
+    /// The port failed; reopen.
+    Failed(LaserError),
+}
+
+async fn run_polled(
+    port: &mut SerialStream,
+    cfg: &LaserConfig,
+    codec: &dyn LaserCodec,
+    clock: &dyn Clock,
+    tx: &mpsc::Sender<LaserReading>,
+) -> SessionEnd {
+    let mut ticks = tokio::time::interval(Duration::from_secs_f64(cfg.poll_period_ms / 1e3));
+    ticks.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
+    loop {
+        tokio::select! {
+            _ = tx.closed() => return SessionEnd::ReceiverClosed,
+            _ = ticks.tick() => {}
+        }
+        match poll_once(port, cfg, codec, clock, None).await {
+            Ok(reading) => {
+                if tx.send(reading).await.is_err() {
+                    return SessionEnd::ReceiverClosed;
+                }
+            }
+            Err(e @ LaserError::Timeout { .. }) => {
+                // A late reply must not be taken for the next request's.
+                tracing::warn!(error = %e, "laser poll; flushing input");
+                if let Err(e) = tokio_serial::SerialPort::clear(port, tokio_serial::ClearBuffer::Input) {
+                    tracing::warn!(error = %e, "laser: cannot flush input");
+                }
+            }
+            Err(e) => return SessionEnd::Failed(e),
+        }
+    }
+}
+
+async fn run_continuous(
+    port: &mut SerialStream,
+    cfg: &LaserConfig,
+    codec: &dyn LaserCodec,
+    clock: &dyn Clock,
+    tx: &mpsc::Sender<LaserReading>,
+) -> SessionEnd {
+    let mut buf = BytesMut::with_capacity(256);
+    let mut chunk = [0u8; 256];
+    let mut last_rx: Option<Nanos> = None;
+    let stale = from_ms(cfg.stale_timeout_ms);
+    loop {
+        let n = tokio::select! {
+            _ = tx.closed() => return SessionEnd::ReceiverClosed,
+            r = port.read(&mut chunk) => match r {
+                Ok(n) => n,
+                Err(source) => return SessionEnd::Failed(LaserError::Io { port: cfg.port.clone(), source }),
+            },
+        };
+        if n == 0 {
+            return SessionEnd::Failed(LaserError::HangUp {
+                port: cfg.port.clone(),
+            });
+        }
+        let now = clock.now();
+        if !buf.is_empty() && last_rx.is_some_and(|t| now.saturating_sub(t) > stale) {
+            tracing::warn!(port = %cfg.port, bytes = buf.len(), "laser: dropped stale partial frame");
+            buf.clear();
+        }
+        last_rx = Some(now);
+        buf.extend_from_slice(chunk.get(..n).unwrap_or_default());
+        for value in drain_readings(codec, &mut buf, &cfg.port) {
+            let reading = LaserReading {
+                stamp: now.saturating_sub(cfg.stamp_correction()),
+                value,
+            };
+            if tx.send(reading).await.is_err() {
+                return SessionEnd::ReceiverClosed;
+            }
+        }
+    }
+}
+
+/// Opens the configured port and streams stamped readings into `tx` until `tx` closes,
+/// reopening with back-off after a hang-up or an error. An invalid configuration is
+/// logged and ends the task (check it first with [`LaserConfig::validate`]).
 pub fn spawn_laser(
     cfg: LaserConfig,
     clock: Arc<dyn Clock>,
     tx: mpsc::Sender<LaserReading>,
 ) -> tokio::task::JoinHandle<()> {
-    let _ = (cfg, clock);
     tokio::spawn(async move {
-        tx.closed().await;
+        if let Err(e) = cfg.validate() {
+            tracing::error!(error = %e, "laser not started");
+            return;
+        }
+        let Ok(codec) = cfg.codec() else {
+            return;
+        };
+        let first_backoff = Duration::from_secs_f64(cfg.reopen_backoff_ms / 1e3);
+        let max_backoff = Duration::from_secs_f64(cfg.reopen_backoff_max_ms / 1e3);
+        let mut backoff = first_backoff;
+        loop {
+            match open_port(&cfg) {
+                Ok(mut port) => {
+                    tracing::info!(port = %cfg.port, mode = ?cfg.mode, "laser port open");
+                    backoff = first_backoff;
+                    let end = match cfg.mode {
+                        LaserMode::Polled => {
+                            run_polled(&mut port, &cfg, &codec, clock.as_ref(), &tx).await
+                        }
+                        LaserMode::Continuous => {
+                            run_continuous(&mut port, &cfg, &codec, clock.as_ref(), &tx).await
+                        }
+                    };
+                    match end {
+                        SessionEnd::ReceiverClosed => return,
+                        SessionEnd::Failed(e) => tracing::warn!(error = %e, "laser session ended"),
+                    }
+                }
+                Err(e) => tracing::warn!(error = %e, retry_ms = backoff.as_millis() as u64, "laser port"),
+            }
+            tokio::select! {
+                _ = tx.closed() => return,
+                _ = tokio::time::sleep(backoff) => {}
+            }
+            backoff = (backoff * 2).min(max_backoff);
+        }
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn config_parses_and_validates() {
+        let cfg: LaserConfig = toml::from_str(
+            r#"
+            port = "/dev/ttyAMA0"
+            baud = 38400
+            mode = "continuous"
+            parity = "even"
+            response_time_ms = 12.5
+            [frame]
+            no_target_count = -32768
+            out_of_range_counts = [32767]
+            "#,
+        )
+        .unwrap();
+        assert_eq!(cfg.mode, LaserMode::Continuous);
+        assert_eq!(cfg.parity, ParityConfig::Even);
+        assert!(cfg.validate().is_ok());
+        assert_eq!(cfg.stamp_correction(), 12_500_000);
+        assert!(toml::from_str::<LaserConfig>("speed = 1").is_err());
+    }
+
+    #[test]
+    fn bad_values_name_their_key() {
+        let cases: [(&str, LaserConfig); 4] = [
+            ("data_bits", LaserConfig { data_bits: 9, ..LaserConfig::default() }),
+            ("poll_period_ms", LaserConfig { poll_period_ms: 0.0, ..LaserConfig::default() }),
+            ("response_time_ms", LaserConfig { response_time_ms: f64::NAN, ..LaserConfig::default() }),
+            ("baud", LaserConfig { baud: 0, ..LaserConfig::default() }),
+        ];
+        for (key, cfg) in cases {
+            let e = cfg.validate().unwrap_err();
+            assert!(e.to_string().contains(key), "{e}");
+        }
+        let scale = LaserConfig { scale_mm_per_count: 0.0, ..LaserConfig::default() };
+        assert!(matches!(scale.validate(), Err(LaserError::Codec(_))));
+    }
+
+    #[test]
+    fn raw_log_is_hex() {
+        let mut log = RawLog::default();
+        log.record("tx", 5, &[0x02, 0x43]);
+        assert_eq!(log.lines, vec!["tx 5 02 43".to_string()]);
+    }
 }
