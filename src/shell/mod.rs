@@ -7,3 +7,5 @@ pub mod gpio;
 pub mod link;
 pub mod serial;
 pub mod storage;
+pub mod logging;
+pub mod notify;

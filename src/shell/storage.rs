@@ -1,1 +1,444 @@
-//! Atomic result storage and history (filled by the daemon work).
+//! Results and history on disk: every finished calibration as JSON under
+//! `<data-dir>/results/<object>/<run-timestamp>-<id>.json`, plus `latest.json` per object.
+//!
+//! Every file is written atomically (temp file in the same directory, write, fsync,
+//! rename, fsync the directory), so a killed process or a full disk leaves either the old
+//! file or the new one, never a half. The loader skips temp files and files that do not
+//! parse (and logs them). A new result is compared with the previous one of its object
+//! and a drift beyond `storage.drift_limit_mm` is flagged.
+//!
+//! Writes only under the data directory; object names are checked so that no path can
+//! leave it. Synchronous std I/O: the daemon calls it from a blocking task.
+
+use crate::config::StorageConfig;
+use crate::record::CalibrationRecord;
+use std::collections::BTreeMap;
+use std::fs::{self, File, OpenOptions};
+use std::io::{self, Write};
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicU64, Ordering};
+
+/// The literals that carry a result's main translation, in order of preference.
+pub const MAIN_TRANSLATIONS: [&str; 3] = ["tframe_trans", "uframe_trans", "crossing"];
+
+const LATEST: &str = "latest.json";
+const TMP_PREFIX: &str = ".tmp-";
+
+/// Why storage failed.
+#[derive(Debug, thiserror::Error)]
+pub enum StorageError {
+    /// A file or directory operation failed.
+    #[error("{path}: {op}: {source}")]
+    Io {
+        /// What was being done (`create`, `write`, `fsync`, `rename`, …).
+        op: &'static str,
+        /// The path.
+        path: PathBuf,
+        /// The OS error.
+        source: io::Error,
+    },
+    /// The object name could leave the data directory or is not a protocol name.
+    #[error("object name {0:?} is not [A-Za-z0-9_]{{1,32}}")]
+    BadObjectName(String),
+    /// The record could not be serialised.
+    #[error("record of {object}: {source}")]
+    Encode {
+        /// The object.
+        object: String,
+        /// serde_json's error.
+        source: serde_json::Error,
+    },
+}
+
+fn io_err<'a>(op: &'static str, path: &'a Path) -> impl FnOnce(io::Error) -> StorageError + 'a {
+    move |source| StorageError::Io {
+        op,
+        path: path.to_path_buf(),
+        source,
+    }
+}
+
+/// What [`Storage::save`] did.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Saved {
+    /// The history file written.
+    pub path: PathBuf,
+    /// Distance to the previous result's main translation, mm.
+    pub drift_mm: Option<f64>,
+    /// Whether the drift exceeded the limit.
+    pub drift_flagged: bool,
+}
+
+/// The results store.
+#[derive(Debug)]
+pub struct Storage {
+    root: PathBuf,
+    config: StorageConfig,
+    latest: BTreeMap<String, CalibrationRecord>,
+}
+
+/// Whether `name` is a protocol object name, `[A-Za-z0-9_]{1,32}`.
+pub fn valid_object_name(name: &str) -> bool {
+    (1..=32).contains(&name.len())
+        && name
+            .bytes()
+            .all(|b| b.is_ascii_alphanumeric() || b == b'_')
+}
+
+/// Parses a RAPID `pos` literal `[x,y,z]`.
+pub fn parse_pos(literal: &str) -> Option<[f64; 3]> {
+    let inner = literal.trim().strip_prefix('[')?.strip_suffix(']')?;
+    let mut it = inner.split(',').map(|s| s.trim().parse::<f64>().ok());
+    let p = [it.next()??, it.next()??, it.next()??];
+    (it.next().is_none() && p.iter().all(|v| v.is_finite())).then_some(p)
+}
+
+/// The distance between the main translations of two records of the same object, mm.
+pub fn drift_between(previous: &CalibrationRecord, new: &CalibrationRecord) -> Option<f64> {
+    MAIN_TRANSLATIONS.iter().find_map(|key| {
+        let a = parse_pos(previous.literals.get(*key)?)?;
+        let b = parse_pos(new.literals.get(*key)?)?;
+        Some(
+            a.iter()
+                .zip(b)
+                .map(|(x, y)| (x - y) * (x - y))
+                .sum::<f64>()
+                .sqrt(),
+        )
+    })
+}
+
+/// `2026-12-14T00:46:53Z` → `20261214T004653Z` (safe in a file name).
+fn compact_timestamp(rfc3339: &str) -> String {
+    let s: String = rfc3339
+        .chars()
+        .filter(|c| c.is_ascii_alphanumeric())
+        .take(20)
+        .collect();
+    if s.is_empty() {
+        "undated".into()
+    } else {
+        s
+    }
+}
+
+/// Writes `name` in `dir` atomically: the content comes from `fill`; on any failure the
+/// temp file is removed and the previous `name`, if any, is left as it was.
+pub fn write_atomic_with(
+    dir: &Path,
+    name: &str,
+    fill: impl FnOnce(&mut dyn Write) -> io::Result<()>,
+) -> Result<PathBuf, StorageError> {
+    static COUNTER: AtomicU64 = AtomicU64::new(0);
+    let n = COUNTER.fetch_add(1, Ordering::Relaxed);
+    let tmp = dir.join(format!("{TMP_PREFIX}{}-{n}-{name}", std::process::id()));
+    let target = dir.join(name);
+    let result = write_then_rename(&tmp, &target, fill);
+    if result.is_err() {
+        let _ = fs::remove_file(&tmp);
+    }
+    result?;
+    let d = File::open(dir).map_err(io_err("open dir", dir))?;
+    d.sync_all().map_err(io_err("fsync dir", dir))?;
+    Ok(target)
+}
+
+fn write_then_rename(
+    tmp: &Path,
+    target: &Path,
+    fill: impl FnOnce(&mut dyn Write) -> io::Result<()>,
+) -> Result<(), StorageError> {
+    let mut file = OpenOptions::new()
+        .write(true)
+        .create_new(true)
+        .open(tmp)
+        .map_err(io_err("create", tmp))?;
+    {
+        let mut w = io::BufWriter::new(&mut file);
+        fill(&mut w).map_err(io_err("write", tmp))?;
+        w.flush().map_err(io_err("write", tmp))?;
+    }
+    file.sync_all().map_err(io_err("fsync", tmp))?;
+    drop(file);
+    fs::rename(tmp, target).map_err(io_err("rename", target))
+}
+
+fn write_json_atomic(
+    dir: &Path,
+    name: &str,
+    record: &CalibrationRecord,
+) -> Result<PathBuf, StorageError> {
+    let bytes = serde_json::to_vec_pretty(record).map_err(|source| StorageError::Encode {
+        object: record.object.clone(),
+        source,
+    })?;
+    write_atomic_with(dir, name, |w| w.write_all(&bytes))
+}
+
+fn read_record(path: &Path) -> Option<CalibrationRecord> {
+    let text = match fs::read_to_string(path) {
+        Ok(t) => t,
+        Err(e) => {
+            tracing::warn!(path = %path.display(), error = %e, "cannot read stored result, ignored");
+            return None;
+        }
+    };
+    match serde_json::from_str(&text) {
+        Ok(r) => Some(r),
+        Err(e) => {
+            tracing::warn!(path = %path.display(), error = %e, "stored result does not parse, ignored");
+            None
+        }
+    }
+}
+
+/// History files of one object directory, oldest first (names sort by time).
+fn history_files(dir: &Path) -> Vec<PathBuf> {
+    let Ok(entries) = fs::read_dir(dir) else {
+        return Vec::new();
+    };
+    let mut files: Vec<PathBuf> = entries
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| {
+            p.file_name()
+                .and_then(|n| n.to_str())
+                .is_some_and(|n| n.ends_with(".json") && n != LATEST && !n.starts_with('.'))
+        })
+        .collect();
+    files.sort();
+    files
+}
+
+/// The object's latest valid record: `latest.json`, or the newest history file that
+/// parses when `latest.json` is missing or broken.
+fn load_object(dir: &Path) -> Option<CalibrationRecord> {
+    let latest = dir.join(LATEST);
+    if latest.exists() {
+        if let Some(r) = read_record(&latest) {
+            return Some(r);
+        }
+    }
+    history_files(dir).iter().rev().find_map(|p| read_record(p))
+}
+
+impl Storage {
+    /// Opens (creating) `<data_dir>/results` and loads the latest record of each object.
+    pub fn open(data_dir: &Path, config: StorageConfig) -> Result<Storage, StorageError> {
+        let root = data_dir.join("results");
+        fs::create_dir_all(&root).map_err(io_err("create dir", &root))?;
+        let mut latest = BTreeMap::new();
+        let entries = fs::read_dir(&root).map_err(io_err("read dir", &root))?;
+        for entry in entries.filter_map(Result::ok) {
+            let name = entry.file_name().to_string_lossy().into_owned();
+            if !valid_object_name(&name) || !entry.path().is_dir() {
+                continue;
+            }
+            if let Some(r) = load_object(&entry.path()) {
+                latest.insert(name, r);
+            }
+        }
+        tracing::info!(root = %root.display(), objects = latest.len(), "results loaded");
+        Ok(Storage {
+            root,
+            config,
+            latest,
+        })
+    }
+
+    /// The latest record of every object.
+    pub fn latest_records(&self) -> Vec<CalibrationRecord> {
+        self.latest.values().cloned().collect()
+    }
+
+    /// The latest record of one object.
+    pub fn latest(&self, object: &str) -> Option<&CalibrationRecord> {
+        self.latest.get(object)
+    }
+
+    /// Saves a finished record: fills in the drift, writes the history file and then
+    /// `latest.json`, both atomically, and prunes old history.
+    pub fn save(&mut self, mut record: CalibrationRecord) -> Result<Saved, StorageError> {
+        if !valid_object_name(&record.object) {
+            return Err(StorageError::BadObjectName(record.object));
+        }
+        let dir = self.root.join(&record.object);
+        fs::create_dir_all(&dir).map_err(io_err("create dir", &dir))?;
+        record.drift_mm = self
+            .latest
+            .get(&record.object)
+            .and_then(|prev| drift_between(prev, &record));
+        record.drift_flagged = record
+            .drift_mm
+            .is_some_and(|d| d > self.config.drift_limit_mm);
+        let name = self.unused_name(&dir, &record);
+        let path = write_json_atomic(&dir, &name, &record)?;
+        write_json_atomic(&dir, LATEST, &record)?;
+        let saved = Saved {
+            path,
+            drift_mm: record.drift_mm,
+            drift_flagged: record.drift_flagged,
+        };
+        self.latest.insert(record.object.clone(), record);
+        self.prune(&dir);
+        Ok(saved)
+    }
+
+    fn unused_name(&self, dir: &Path, record: &CalibrationRecord) -> String {
+        let base = format!(
+            "{}-{}",
+            compact_timestamp(&record.finished_at),
+            record.run_id
+        );
+        let mut name = format!("{base}.json");
+        let mut k = 2;
+        while dir.join(&name).exists() {
+            name = format!("{base}-{k}.json");
+            k += 1;
+        }
+        name
+    }
+
+    fn prune(&self, dir: &Path) {
+        let keep = self.config.keep_history;
+        if keep == 0 {
+            return;
+        }
+        let files = history_files(dir);
+        let excess = files.len().saturating_sub(keep);
+        for old in files.iter().take(excess) {
+            if let Err(e) = fs::remove_file(old) {
+                tracing::warn!(path = %old.display(), error = %e, "cannot prune old result");
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::record::Quality;
+
+    fn record(object: &str, id: u64, trans: &str) -> CalibrationRecord {
+        CalibrationRecord {
+            procedure: "laser-tool".into(),
+            object: object.into(),
+            run_id: id,
+            finished_at: format!("2026-01-01T00:00:{id:02}Z"),
+            finished_mono_ns: 0,
+            literals: [("tframe_trans".to_string(), trans.to_string())].into(),
+            quality: Quality::default(),
+            diagnostics: serde_json::Value::Null,
+            inputs: serde_json::Value::Null,
+            config: serde_json::Value::Null,
+            drift_mm: None,
+            drift_flagged: false,
+        }
+    }
+
+    fn cfg() -> StorageConfig {
+        StorageConfig {
+            drift_limit_mm: 0.1,
+            keep_history: 0,
+        }
+    }
+
+    #[test]
+    fn save_and_reload_with_drift() {
+        let dir = tempfile::tempdir().unwrap();
+        let mut s = Storage::open(dir.path(), cfg()).unwrap();
+        let first = s.save(record("laser", 1, "[1,2,3]")).unwrap();
+        assert_eq!(first.drift_mm, None);
+        let second = s.save(record("laser", 2, "[1,2,3.5]")).unwrap();
+        assert!((second.drift_mm.unwrap() - 0.5).abs() < 1e-12);
+        assert!(second.drift_flagged);
+        assert!(second.path.ends_with("results/laser/20260101T000002Z-2.json"));
+        let s2 = Storage::open(dir.path(), cfg()).unwrap();
+        let latest = s2.latest("laser").unwrap();
+        assert_eq!(latest.run_id, 2);
+        assert!(latest.drift_flagged);
+        assert_eq!(history_files(&dir.path().join("results/laser")).len(), 2);
+    }
+
+    #[test]
+    fn failing_write_keeps_previous_latest_and_leaves_no_temp() {
+        let dir = tempfile::tempdir().unwrap();
+        let mut s = Storage::open(dir.path(), cfg()).unwrap();
+        s.save(record("laser", 1, "[1,2,3]")).unwrap();
+        let obj = dir.path().join("results/laser");
+        let before = fs::read(obj.join(LATEST)).unwrap();
+        let r = write_atomic_with(&obj, LATEST, |w| {
+            w.write_all(b"{\"procedure\": \"laser-to")?;
+            Err(io::Error::new(io::ErrorKind::StorageFull, "disk full"))
+        });
+        assert!(matches!(r, Err(StorageError::Io { op: "write", .. })));
+        assert_eq!(fs::read(obj.join(LATEST)).unwrap(), before);
+        let names: Vec<_> = fs::read_dir(&obj).unwrap().map(|e| e.unwrap().file_name()).collect();
+        assert!(names.iter().all(|n| !n.to_string_lossy().starts_with(TMP_PREFIX)));
+        assert_eq!(Storage::open(dir.path(), cfg()).unwrap().latest("laser").unwrap().run_id, 1);
+    }
+
+    #[test]
+    fn failing_rename_keeps_previous() {
+        let dir = tempfile::tempdir().unwrap();
+        let obj = dir.path().join("o");
+        fs::create_dir_all(obj.join("target")).unwrap();
+        fs::write(obj.join("target/keep"), b"x").unwrap();
+        let r = write_atomic_with(&obj, "target", |w| w.write_all(b"new"));
+        assert!(matches!(r, Err(StorageError::Io { op: "rename", .. })));
+        assert_eq!(fs::read(obj.join("target/keep")).unwrap(), b"x");
+        assert_eq!(fs::read_dir(&obj).unwrap().count(), 1);
+    }
+
+    #[test]
+    fn truncated_and_temp_files_are_never_returned() {
+        let dir = tempfile::tempdir().unwrap();
+        let mut s = Storage::open(dir.path(), cfg()).unwrap();
+        s.save(record("wobj", 1, "[0,0,0]")).unwrap();
+        let obj = dir.path().join("results/wobj");
+        let good = fs::read_to_string(obj.join(LATEST)).unwrap();
+        let truncated = good.get(..good.len() / 2).unwrap();
+        fs::write(obj.join("20990101T000000Z-9.json"), truncated).unwrap();
+        fs::write(obj.join(format!("{TMP_PREFIX}1-1-latest.json")), &good).unwrap();
+        fs::write(obj.join(LATEST), truncated).unwrap();
+        let s2 = Storage::open(dir.path(), cfg()).unwrap();
+        assert_eq!(s2.latest("wobj").unwrap().run_id, 1);
+        fs::remove_file(obj.join("20260101T000001Z-1.json")).unwrap();
+        let s3 = Storage::open(dir.path(), cfg()).unwrap();
+        assert!(s3.latest("wobj").is_none());
+    }
+
+    #[test]
+    fn object_names_cannot_escape() {
+        let dir = tempfile::tempdir().unwrap();
+        let mut s = Storage::open(dir.path(), cfg()).unwrap();
+        for bad in ["../etc", "", "a/b", &"x".repeat(33)] {
+            assert!(matches!(
+                s.save(record(bad, 1, "[0,0,0]")),
+                Err(StorageError::BadObjectName(_))
+            ));
+        }
+    }
+
+    #[test]
+    fn history_is_pruned_and_names_never_collide() {
+        let dir = tempfile::tempdir().unwrap();
+        let config = StorageConfig {
+            keep_history: 2,
+            ..cfg()
+        };
+        let mut s = Storage::open(dir.path(), config).unwrap();
+        for _ in 0..4 {
+            s.save(record("t", 1, "[0,0,0]")).unwrap();
+        }
+        let files = history_files(&dir.path().join("results/t"));
+        assert_eq!(files.len(), 2);
+    }
+
+    #[test]
+    fn pos_literals() {
+        assert_eq!(parse_pos("[1,-2.5,3E-1]"), Some([1.0, -2.5, 0.3]));
+        assert_eq!(parse_pos("[1,2]"), None);
+        assert_eq!(parse_pos("[1,2,3,4]"), None);
+        assert_eq!(parse_pos("[1,nan,3]"), None);
+    }
+}
