@@ -45,7 +45,7 @@ fn spawn_daemon(data: &Path) -> (Child, String) {
     let addr = loop {
         let line = lines.next().expect("daemon exited").expect("stderr");
         if let Some(rest) = line.rsplit("listening on ").next().filter(|_| line.contains("listening on ")) {
-            break rest.trim().to_string();
+            break rest.split_whitespace().next().unwrap_or("").to_string();
         }
     };
     // Keep draining the daemon's log so it never blocks on a full pipe.

@@ -213,7 +213,7 @@ impl Daemon {
         };
         if let Some(l) = &listener {
             let addr = l.local_addr().map(|a| a.to_string()).unwrap_or_default();
-            info!(addr = %addr, "listening on {addr}");
+            info!("listening on {addr}");
             notifier.ready(&format!("listening on {addr}"));
             announced = true;
         }
