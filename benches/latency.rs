@@ -44,7 +44,11 @@ fn spawn_daemon(data: &Path) -> (Child, String) {
     let mut lines = BufReader::new(stderr).lines();
     let addr = loop {
         let line = lines.next().expect("daemon exited").expect("stderr");
-        if let Some(rest) = line.rsplit("listening on ").next().filter(|_| line.contains("listening on ")) {
+        if let Some(rest) = line
+            .rsplit("listening on ")
+            .next()
+            .filter(|_| line.contains("listening on "))
+        {
             break rest.split_whitespace().next().unwrap_or("").to_string();
         }
     };

@@ -225,7 +225,10 @@ impl Config {
         }
         if c.role == Role::Client {
             let connect = c.connect.ok_or_else(|| {
-                invalid("controller.connect", "required when controller.role = \"client\"")
+                invalid(
+                    "controller.connect",
+                    "required when controller.role = \"client\"",
+                )
             })?;
             if connect.port() == 0 || connect.ip().is_unspecified() {
                 return Err(invalid(
@@ -238,7 +241,11 @@ impl Config {
         if !LEVELS.contains(&self.log.level.as_str()) {
             return Err(invalid(
                 "log.level",
-                format!("must be one of {}, found {:?}", LEVELS.join(", "), self.log.level),
+                format!(
+                    "must be one of {}, found {:?}",
+                    LEVELS.join(", "),
+                    self.log.level
+                ),
             ));
         }
         Ok(())

@@ -46,7 +46,10 @@ fn shipped_configs_pass() {
 fn errors_exit_78_and_name_the_key() {
     let (code, err) = check_text("[controller]\nidle_timeout_s = 0\n");
     assert_eq!(code, Some(78));
-    assert!(err.contains("controller.idle_timeout_s: must be > 0"), "{err}");
+    assert!(
+        err.contains("controller.idle_timeout_s: must be > 0"),
+        "{err}"
+    );
     let (code, err) = check_text("[storage]\ndrift_limit = 1.0\n");
     assert_eq!(code, Some(78));
     assert!(err.contains("unknown field `drift_limit`"), "{err}");
@@ -75,7 +78,13 @@ fn systemd_unit_verifies() {
     );
     let rewritten: String = unit
         .lines()
-        .map(|l| if l.starts_with("ExecStart=") { exec.as_str() } else { l })
+        .map(|l| {
+            if l.starts_with("ExecStart=") {
+                exec.as_str()
+            } else {
+                l
+            }
+        })
         .collect::<Vec<_>>()
         .join("\n");
     let dir = tempfile::tempdir().unwrap();

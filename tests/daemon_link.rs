@@ -59,8 +59,16 @@ impl Daemon {
             _dir: dir,
         };
         let line = d.wait_log("listening on ");
-        let addr = line.rsplit("listening on ").next().unwrap().split_whitespace().next().unwrap_or("");
-        d.addr = addr.parse().unwrap_or_else(|_| panic!("bad address in {line:?}"));
+        let addr = line
+            .rsplit("listening on ")
+            .next()
+            .unwrap()
+            .split_whitespace()
+            .next()
+            .unwrap_or("");
+        d.addr = addr
+            .parse()
+            .unwrap_or_else(|_| panic!("bad address in {line:?}"));
         d
     }
 

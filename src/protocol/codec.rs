@@ -248,7 +248,11 @@ mod tests {
                 Ok("PING".into())
             ]
         );
-        assert!(items[0].clone().unwrap_err().reply().starts_with("ERR 402 "));
+        assert!(items[0]
+            .clone()
+            .unwrap_err()
+            .reply()
+            .starts_with("ERR 402 "));
     }
 
     #[test]
@@ -269,13 +273,19 @@ mod tests {
         ));
         assert!(matches!(
             codec.encode("OK\n".into(), &mut dst),
-            Err(CodecError::ReplyNotAscii { byte: b'\n', pos: 2 })
+            Err(CodecError::ReplyNotAscii {
+                byte: b'\n',
+                pos: 2
+            })
         ));
     }
 
     #[test]
     fn frame_error_replies_fit_a_line() {
-        for e in [FrameError::TooLong, FrameError::NotAscii { byte: 0, pos: 79 }] {
+        for e in [
+            FrameError::TooLong,
+            FrameError::NotAscii { byte: 0, pos: 79 },
+        ] {
             assert!(check_reply(&e.reply()).is_ok(), "{}", e.reply());
         }
     }

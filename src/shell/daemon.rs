@@ -149,15 +149,18 @@ impl Daemon {
             sensor_tasks.push(crate::shell::gpio::spawn_beams(cfg, io.clock.clone(), tx));
             Some(rx)
         });
-        let endpoint = match config.controller.role {
-            Role::Server => Endpoint::Server(link::bind_listener(config.controller.listen).await?),
-            Role::Client => Endpoint::Client(config.controller.connect.ok_or_else(|| {
-                ConfigError::Invalid {
-                    key: "controller.connect",
-                    reason: "required when controller.role = \"client\"".into(),
+        let endpoint =
+            match config.controller.role {
+                Role::Server => {
+                    Endpoint::Server(link::bind_listener(config.controller.listen).await?)
                 }
-            })?),
-        };
+                Role::Client => Endpoint::Client(config.controller.connect.ok_or_else(|| {
+                    ConfigError::Invalid {
+                        key: "controller.connect",
+                        reason: "required when controller.role = \"client\"".into(),
+                    }
+                })?),
+            };
         let shared = Arc::new(Shared {
             clock: io.clock,
             metrics: Arc::new(Metrics::default()),
@@ -304,10 +307,12 @@ async fn accept(listener: Option<&TcpListener>) -> std::io::Result<(TcpStream, S
     }
 }
 
+type Dialing = Pin<Box<dyn Future<Output = Result<(TcpStream, SocketAddr), LinkError>> + Send>>;
+
 /// Client role: connection attempts with capped back-off.
 struct Dialer {
     backoff: Backoff,
-    pending: Option<Pin<Box<dyn Future<Output = Result<(TcpStream, SocketAddr), LinkError>> + Send>>>,
+    pending: Option<Dialing>,
     delay: Duration,
     failures: u32,
 }
@@ -656,7 +661,10 @@ impl Session {
             Some(d) if saved.drift_flagged => {
                 warn!(drift_mm = d, "result saved: {summary} ({path}); DRIFT {d:.3} mm from the previous result exceeds the limit")
             }
-            Some(d) => info!(drift_mm = d, "result saved: {summary} ({path}); drift {d:.3} mm"),
+            Some(d) => info!(
+                drift_mm = d,
+                "result saved: {summary} ({path}); drift {d:.3} mm"
+            ),
             None => info!("result saved: {summary} ({path}); first result for this object"),
         }
         Ok(())
@@ -705,7 +713,9 @@ mod tests {
         tempfile::TempDir,
     ) {
         let dir = tempfile::tempdir().unwrap();
-        let d = Daemon::bind(config, dir.path().to_path_buf(), io).await.unwrap();
+        let d = Daemon::bind(config, dir.path().to_path_buf(), io)
+            .await
+            .unwrap();
         let addr = d.local_addr().unwrap();
         let metrics = d.metrics();
         let (tx, rx) = tokio::sync::oneshot::channel::<()>();

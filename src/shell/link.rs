@@ -71,7 +71,9 @@ pub fn configure_stream(stream: &TcpStream, keepalive: Duration) -> Result<(), L
         .with_interval(keepalive);
     #[cfg(any(target_os = "linux", target_os = "macos"))]
     let ka = ka.with_retries(4);
-    SockRef::from(stream).set_tcp_keepalive(&ka).map_err(options)
+    SockRef::from(stream)
+        .set_tcp_keepalive(&ka)
+        .map_err(options)
 }
 
 /// Whether `peer` may open a session: an empty allow-list allows anyone. IPv4-mapped

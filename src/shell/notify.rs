@@ -36,7 +36,7 @@ impl Notifier {
 
     /// From a `NOTIFY_SOCKET` value.
     pub fn from_socket_var(value: Option<OsString>) -> Notifier {
-        let target = value.and_then(|v| parse_target(v));
+        let target = value.and_then(parse_target);
         let target = target.and_then(|t| match UnixDatagram::unbound() {
             Ok(sock) => {
                 let _ = sock.set_nonblocking(true);
@@ -113,7 +113,10 @@ fn send_abstract(sock: &UnixDatagram, name: &[u8], msg: &[u8]) -> io::Result<()>
 
 #[cfg(not(target_os = "linux"))]
 fn send_abstract(_: &UnixDatagram, _: &[u8], _: &[u8]) -> io::Result<()> {
-    Err(io::Error::new(io::ErrorKind::Unsupported, "abstract sockets"))
+    Err(io::Error::new(
+        io::ErrorKind::Unsupported,
+        "abstract sockets",
+    ))
 }
 
 /// How often to send `WATCHDOG=1`: half of `WATCHDOG_USEC`, if the watchdog is on and

@@ -79,10 +79,7 @@ pub struct Storage {
 
 /// Whether `name` is a protocol object name, `[A-Za-z0-9_]{1,32}`.
 pub fn valid_object_name(name: &str) -> bool {
-    (1..=32).contains(&name.len())
-        && name
-            .bytes()
-            .all(|b| b.is_ascii_alphanumeric() || b == b'_')
+    (1..=32).contains(&name.len()) && name.bytes().all(|b| b.is_ascii_alphanumeric() || b == b'_')
 }
 
 /// Parses a RAPID `pos` literal `[x,y,z]`.
@@ -351,7 +348,9 @@ mod tests {
         let second = s.save(record("laser", 2, "[1,2,3.5]")).unwrap();
         assert!((second.drift_mm.unwrap() - 0.5).abs() < 1e-12);
         assert!(second.drift_flagged);
-        assert!(second.path.ends_with("results/laser/20260101T000002Z-2.json"));
+        assert!(second
+            .path
+            .ends_with("results/laser/20260101T000002Z-2.json"));
         let s2 = Storage::open(dir.path(), cfg()).unwrap();
         let latest = s2.latest("laser").unwrap();
         assert_eq!(latest.run_id, 2);
@@ -372,9 +371,21 @@ mod tests {
         });
         assert!(matches!(r, Err(StorageError::Io { op: "write", .. })));
         assert_eq!(fs::read(obj.join(LATEST)).unwrap(), before);
-        let names: Vec<_> = fs::read_dir(&obj).unwrap().map(|e| e.unwrap().file_name()).collect();
-        assert!(names.iter().all(|n| !n.to_string_lossy().starts_with(TMP_PREFIX)));
-        assert_eq!(Storage::open(dir.path(), cfg()).unwrap().latest("laser").unwrap().run_id, 1);
+        let names: Vec<_> = fs::read_dir(&obj)
+            .unwrap()
+            .map(|e| e.unwrap().file_name())
+            .collect();
+        assert!(names
+            .iter()
+            .all(|n| !n.to_string_lossy().starts_with(TMP_PREFIX)));
+        assert_eq!(
+            Storage::open(dir.path(), cfg())
+                .unwrap()
+                .latest("laser")
+                .unwrap()
+                .run_id,
+            1
+        );
     }
 
     #[test]
