@@ -826,6 +826,46 @@ mod tests {
         task.await.unwrap().unwrap();
     }
 
+    #[tokio::test]
+    async fn client_role_connects_and_reconnects() {
+        let controller = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
+        let mut config = loopback_config();
+        config.controller.role = Role::Client;
+        config.controller.connect = Some(controller.local_addr().unwrap());
+        config.controller.reconnect_max_s = 0.5;
+        let io = DaemonIo {
+            clock: VirtualClock::new(0),
+            laser: None,
+            edges: None,
+        };
+        let dir = tempfile::tempdir().unwrap();
+        let d = Daemon::bind(config, dir.path().to_path_buf(), io)
+            .await
+            .unwrap();
+        assert_eq!(d.local_addr(), None);
+        let m = d.metrics();
+        let (stop, rx) = tokio::sync::oneshot::channel::<()>();
+        let task = tokio::spawn(d.run(async move {
+            let _ = rx.await;
+        }));
+        for round in 1..=2u64 {
+            let accepted = tokio::time::timeout(Duration::from_secs(10), controller.accept());
+            let (conn, _) = accepted.await.unwrap().unwrap();
+            let mut rd = BufReader::new(conn);
+            rd.get_mut().write_all(b"PING\n").await.unwrap();
+            let mut line = String::new();
+            rd.read_line(&mut line).await.unwrap();
+            assert!(
+                line.starts_with("OK") || line.starts_with("ERR"),
+                "{line:?}"
+            );
+            assert_eq!(m.sessions.load(Ordering::SeqCst), round);
+            // The controller drops the link; cellcal must dial again.
+        }
+        stop.send(()).unwrap();
+        task.await.unwrap().unwrap();
+    }
+
     #[test]
     fn summary_names_the_main_literal() {
         let r = CalibrationRecord {
