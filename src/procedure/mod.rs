@@ -6,3 +6,5 @@
 //! file, tokio or clock here.
 pub mod config;
 pub mod engine;
+pub mod fit;
+pub mod track;

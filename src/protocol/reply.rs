@@ -1,1 +1,127 @@
-//! Reply formatting (filled by the procedures work).
+//! Reply formatting: `OK …` and `ERR <code> <reason>` lines of at most
+//! [`MAX_REPLY`] bytes, and the quality figures they carry (the RAPID literals themselves
+//! come from [`crate::rapid::literal`]).
+//!
+//! Pure string building. It never lets a reply exceed one RAPID string: a reason that is
+//! too long is cut, a result that cannot fit becomes `ERR 500`.
+
+use super::MAX_LINE;
+use crate::record::Quality;
+
+/// The longest reply without its terminator.
+pub const MAX_REPLY: usize = MAX_LINE - 1;
+
+/// A protocol error: its code and a plain-words reason.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct ErrorReply {
+    /// The code of docs/protocol.md.
+    pub code: u16,
+    /// What went wrong and what to redo.
+    pub reason: String,
+}
+
+impl ErrorReply {
+    /// An error with this code and reason.
+    pub fn new(code: u16, reason: impl Into<String>) -> Self {
+        Self {
+            code,
+            reason: reason.into(),
+        }
+    }
+
+    /// The reply line.
+    pub fn line(&self) -> String {
+        err(self.code, &self.reason)
+    }
+}
+
+/// `OK` or `OK <body>`; a body that would not fit gives `ERR 500`.
+pub fn ok(body: &str) -> String {
+    let line = if body.is_empty() {
+        "OK".to_string()
+    } else {
+        format!("OK {body}")
+    };
+    if line.len() <= MAX_REPLY && printable(&line) {
+        line
+    } else {
+        err(500, "result does not fit one reply line")
+    }
+}
+
+/// `ERR <code> <reason>`, the reason cleaned to printable ASCII and cut to fit.
+pub fn err(code: u16, reason: &str) -> String {
+    let mut line = format!("ERR {code}");
+    let clean: String = reason
+        .chars()
+        .map(|c| if (' '..='~').contains(&c) { c } else { '?' })
+        .collect();
+    if !clean.is_empty() {
+        line.push(' ');
+        line.push_str(&clean);
+    }
+    line.truncate(MAX_REPLY);
+    line
+}
+
+fn printable(s: &str) -> bool {
+    s.bytes().all(|b| (0x20..=0x7E).contains(&b))
+}
+
+/// Writes a number with `decimals` places, never `-0.000`.
+fn num(v: f64, decimals: usize) -> String {
+    let s = format!("{v:.decimals$}");
+    if s.trim_start_matches('-').bytes().all(|b| b == b'0' || b == b'.') {
+        s.trim_start_matches('-').to_string()
+    } else {
+        s
+    }
+}
+
+/// A plain figure with 4 decimals.
+pub fn figure(v: f64) -> String {
+    num(v, 4)
+}
+
+/// The `GET quality` body: `mean=… max=… sigma=… [ang=…]`.
+pub fn quality_body(q: &Quality) -> String {
+    let mut s = format!(
+        "mean={} max={} sigma={}",
+        figure(q.mean_error_mm),
+        figure(q.max_error_mm),
+        figure(q.sigma_mm)
+    );
+    if let Some(a) = q.sigma_deg {
+        s.push_str(&format!(" ang={}", figure(a)));
+    }
+    s
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use proptest::prelude::*;
+
+    #[test]
+    fn an_oversized_body_becomes_err_500() {
+        assert!(ok(&"9".repeat(90)).starts_with("ERR 500"));
+    }
+
+    proptest! {
+        #[test]
+        fn every_reply_fits(code in 0u16..1000, reason in "\\PC{0,200}", body in "[ -~]{0,120}") {
+            prop_assert!(err(code, &reason).len() <= MAX_REPLY);
+            prop_assert!(printable(&err(code, &reason)));
+            prop_assert!(ok(&body).len() <= MAX_REPLY);
+        }
+
+        #[test]
+        fn pose_literals_fit(x in -1e4f64..1e4, y in -1e4f64..1e4, z in -1e4f64..1e4,
+                             a in -180f64..180.0, b in -90f64..90.0, c in -180f64..180.0) {
+            let r = crate::geometry::rot_from_euler_zyx_deg(a, b, c);
+            let pose = crate::rapid::literal::format_pose(&crate::geometry::Pose::new(
+                crate::geometry::Vec3::new(x, y, z), r));
+            prop_assert!(ok(&pose).len() <= MAX_REPLY, "{}", pose);
+        }
+    }
+}
