@@ -7,11 +7,27 @@
 //! - [`Engine::on_laser`] / [`Engine::on_edge`] feed sensor events as they arrive.
 //! - [`Engine::on_tick`] lets time-outs fire when nothing arrives.
 //! - [`Engine::on_disconnect`] aborts a running procedure; nothing partial is saved.
+//!
+//! Pure: the time comes in with every call; results leave as [`Effect`]s. No socket, file
+//! or clock here.
 
+use super::calc::Calculator;
+use super::common::{Ctx, LaserTool, Outcome, Procedure};
 use super::config::ProcedureConfig;
-use crate::record::CalibrationRecord;
-use crate::sensor::{EdgeEvent, LaserReading};
-use crate::time::Nanos;
+use super::laser_tool::LaserToolRun;
+use super::three_plane::ThreePlaneRun;
+use super::track::PoseTrack;
+use super::ushape_tool::UshapeToolRun;
+use crate::geometry::Pose;
+use crate::protocol::reply::{err, figure, ok, quality_body, ErrorReply};
+use crate::protocol::request::{parse, ProcedureKind, Request};
+use crate::protocol::PROTOCOL_VERSION;
+use crate::rapid::literal::{parse_orient, parse_pos};
+use crate::record::{CalibrationRecord, Quality};
+use crate::sensor::{BeamState, EdgeEvent, LaserReading};
+use crate::time::{from_ms, from_secs, Nanos};
+use serde_json::{json, Value};
+use std::collections::{BTreeMap, HashMap, VecDeque};
 
 /// Something the shell must do after a call into the engine.
 #[derive(Debug, Clone, PartialEq)]
@@ -29,48 +45,663 @@ pub struct Response {
     pub effects: Vec<Effect>,
 }
 
+impl Response {
+    fn line(reply: String) -> Self {
+        Self {
+            reply,
+            effects: vec![],
+        }
+    }
+}
+
+/// Laser readings kept for windows (about 3 min at 1 kHz).
+const LASER_CAPACITY: usize = 200_000;
+/// Beam edges kept.
+const EDGE_CAPACITY: usize = 20_000;
+/// `LASER` answers only with a reading at most this old.
+const LASER_FRESH: Nanos = 100 * crate::time::MS;
+
+#[derive(Debug)]
+struct Run {
+    id: u64,
+    kind: ProcedureKind,
+    object: String,
+    tool: Option<String>,
+    span: tracing::Span,
+    last_request: Nanos,
+    step_since: Nanos,
+    begun: HashMap<crate::protocol::request::Step, Nanos>,
+    procedure: Box<dyn Procedure>,
+    inputs: Vec<Value>,
+}
+
+/// A finished result readable with `GET`.
+#[derive(Debug, Clone)]
+struct Finished {
+    literals: BTreeMap<String, String>,
+    quality: Option<Quality>,
+}
+
 /// Per-session protocol state and the running procedure.
 #[derive(Debug)]
 pub struct Engine {
-    #[allow(dead_code)]
     config: ProcedureConfig,
+    known: Vec<CalibrationRecord>,
+    hello: bool,
+    next_run_id: u64,
+    track: PoseTrack,
+    laser: VecDeque<LaserReading>,
+    edges: VecDeque<EdgeEvent>,
+    last_edge_seq: Option<u64>,
+    edge_gaps: Vec<Nanos>,
+    controller_edge_seq: u64,
+    run: Option<Run>,
+    pending: Option<ErrorReply>,
+    finished: Option<Finished>,
+    calc: Calculator,
 }
 
 impl Engine {
     /// A new engine for one session, knowing the latest stored calibrations (the laser
     /// tool and U-tool results the object procedures build on).
     pub fn new(config: ProcedureConfig, known: Vec<CalibrationRecord>) -> Self {
-        let _ = known;
-        Self { config }
+        let track = PoseTrack::new(
+            config.sample_capacity,
+            config.link_delay_ms,
+            config.max_sample_gap_ms,
+        );
+        Self {
+            config,
+            known,
+            hello: false,
+            next_run_id: 1,
+            track,
+            laser: VecDeque::new(),
+            edges: VecDeque::new(),
+            last_edge_seq: None,
+            edge_gaps: Vec::new(),
+            controller_edge_seq: 0,
+            run: None,
+            pending: None,
+            finished: None,
+            calc: Calculator::default(),
+        }
+    }
+
+    /// Run ids continue from here (the shell passes one past the last stored id).
+    pub fn with_first_run_id(mut self, id: u64) -> Self {
+        self.next_run_id = id.max(1);
+        self
+    }
+
+    /// The calibrations this session knows (given at start plus those it saved).
+    pub fn known(&self) -> &[CalibrationRecord] {
+        &self.known
     }
 
     /// Handles one request line.
     pub fn handle_line(&mut self, now: Nanos, line: &str) -> Response {
-        let _ = (now, line);
-        Response {
-            reply: "ERR 500 not implemented".into(),
-            effects: vec![],
+        let req = match parse(line) {
+            Ok(r) => r,
+            Err(e) => return Response::line(err(e.code(), &e.to_string())),
+        };
+        if !self.hello && !matches!(req, Request::Hello(_)) {
+            return Response::line(err(410, "no handshake yet: send HELLO 1"));
+        }
+        self.check_timeout(now);
+        let passive = matches!(
+            req,
+            Request::Pose { .. } | Request::Edge { .. } | Request::Ping | Request::Hello(_)
+        );
+        if !passive {
+            if let Some(e) = self.pending.take() {
+                return Response::line(e.line());
+            }
+        }
+        match self.dispatch(now, req) {
+            Ok(resp) => resp,
+            Err(e) => Response::line(e.line()),
         }
     }
 
     /// A laser reading arrived.
     pub fn on_laser(&mut self, reading: LaserReading) {
-        let _ = reading;
+        self.laser.push_back(reading);
+        while self.laser.len() > LASER_CAPACITY {
+            self.laser.pop_front();
+        }
     }
 
     /// A beam edge arrived.
     pub fn on_edge(&mut self, edge: EdgeEvent) {
-        let _ = edge;
+        if let Some(last) = self.last_edge_seq {
+            if edge.seq != last.wrapping_add(1) {
+                tracing::warn!(
+                    expected = last.wrapping_add(1),
+                    got = edge.seq,
+                    "edge events lost"
+                );
+                self.edge_gaps.push(edge.stamp);
+            }
+        }
+        self.last_edge_seq = Some(edge.seq);
+        self.push_edge(edge);
+    }
+
+    fn push_edge(&mut self, edge: EdgeEvent) {
+        self.edges.push_back(edge);
+        while self.edges.len() > EDGE_CAPACITY {
+            self.edges.pop_front();
+        }
     }
 
     /// Time passed with nothing arriving; returns effects of time-outs (none saved).
     pub fn on_tick(&mut self, now: Nanos) -> Vec<Effect> {
-        let _ = now;
+        self.check_timeout(now);
         vec![]
     }
 
     /// The controller went away: abort any run, discarding it.
     pub fn on_disconnect(&mut self, now: Nanos) {
-        let _ = now;
+        if let Some(run) = self.run.take() {
+            let _g = run.span.enter();
+            tracing::warn!(at_ns = now, "controller disconnected: run discarded");
+        }
+        self.pending = None;
     }
+
+    fn check_timeout(&mut self, now: Nanos) {
+        let limit = from_secs(self.config.step_timeout_s);
+        let Some(run) = &self.run else { return };
+        if now - run.last_request <= limit {
+            return;
+        }
+        let step = run.procedure.step_name();
+        {
+            let _g = run.span.enter();
+            tracing::warn!(
+                step,
+                timeout_s = self.config.step_timeout_s,
+                "step timed out: run discarded"
+            );
+        }
+        self.pending = Some(ErrorReply::new(
+            430,
+            format!(
+                "step {step} timed out after {} s; redo the run",
+                self.config.step_timeout_s
+            ),
+        ));
+        self.run = None;
+    }
+
+    fn dispatch(&mut self, now: Nanos, req: Request) -> Result<Response, ErrorReply> {
+        let body = match req {
+            Request::Hello(v) => {
+                if v != PROTOCOL_VERSION {
+                    return Err(ErrorReply::new(
+                        411,
+                        format!("protocol version {v} not supported; 1 is"),
+                    ));
+                }
+                self.hello = true;
+                format!(
+                    "HELLO {PROTOCOL_VERSION} cellcal {}",
+                    env!("CARGO_PKG_VERSION")
+                )
+            }
+            Request::Ping => "PONG".into(),
+            Request::Bye => "BYE".into(),
+            Request::Status => match &self.run {
+                None => "IDLE".into(),
+                Some(r) => format!("RUN {} {} {}", r.id, r.kind.name(), r.procedure.step_name()),
+            },
+            Request::Laser => self.newest_laser(now)?,
+            Request::Pose { t_ms, pos, quat } => {
+                let pose = Pose::from_abb(pos, quat)
+                    .map_err(|e| ErrorReply::new(406, format!("P: {e}")))?;
+                self.track.push_sample(t_ms, now, pose);
+                String::new()
+            }
+            Request::Edge {
+                t_ms,
+                beam,
+                blocked,
+            } => {
+                self.controller_edge_seq += 1;
+                let edge = EdgeEvent {
+                    beam,
+                    state: if blocked {
+                        BeamState::Blocked
+                    } else {
+                        BeamState::Clear
+                    },
+                    stamp: self.track.daemon_stamp(t_ms),
+                    seq: self.controller_edge_seq,
+                };
+                self.push_edge(edge);
+                String::new()
+            }
+            Request::Start {
+                procedure,
+                object,
+                tool,
+            } => self.start(now, procedure, object, tool)?,
+            Request::Abort => {
+                let Some(run) = self.run.take() else {
+                    return Err(ErrorReply::new(412, "no procedure is running"));
+                };
+                let _g = run.span.enter();
+                tracing::info!("run aborted: discarded");
+                format!("ABORTED {}", run.id)
+            }
+            Request::Nom(n) => {
+                let run = self.running(now)?;
+                run.procedure.nom(&n)?;
+                String::new()
+            }
+            Request::Begin { step, n } => {
+                let run = self.running(now)?;
+                let _g = run.span.clone().entered();
+                run.procedure.begin(step, n)?;
+                run.begun.insert(step, now);
+                tracing::info!(step = step.name(), n, "step begun");
+                String::new()
+            }
+            Request::End(step) => return self.end(now, step),
+            Request::Measure { face, index } => return self.measure(now, face, index),
+            Request::Finish => return self.finish(now),
+            Request::Get { key, index } => self.get(now, &key, index)?,
+            Request::PushPoint(p) => self.calc.push_point(p)?,
+            Request::PushPose { pos, quat } => self.calc.push_pose(pos, quat)?,
+            Request::Clear => {
+                self.calc.clear();
+                String::new()
+            }
+            Request::Calc(op) => {
+                let (body, finished) = self.calc.calc(op, &self.config)?;
+                self.finished = Some(Finished {
+                    literals: finished.literals,
+                    quality: finished.quality,
+                });
+                body
+            }
+        };
+        Ok(Response::line(ok(&body)))
+    }
+
+    fn newest_laser(&self, now: Nanos) -> Result<String, ErrorReply> {
+        let Some(r) = self.laser.back() else {
+            return Err(ErrorReply::new(431, "no laser reading yet"));
+        };
+        if now - r.stamp > LASER_FRESH {
+            return Err(ErrorReply::new(431, "no laser reading in the last 100 ms"));
+        }
+        match r.value.distance() {
+            Some(d) => Ok(figure(d)),
+            None => Err(ErrorReply::new(431, format!("laser: {:?}", r.value))),
+        }
+    }
+
+    fn running(&mut self, now: Nanos) -> Result<&mut Run, ErrorReply> {
+        let run = self
+            .run
+            .as_mut()
+            .ok_or_else(|| ErrorReply::new(412, "no procedure is running"))?;
+        run.last_request = now;
+        Ok(run)
+    }
+
+    fn laser_tool(&self, name: &str) -> Result<LaserTool, ErrorReply> {
+        let rec = self.latest("laser-tool", name)?;
+        let bad = |what: &str| ErrorReply::new(414, format!("tool {name}: bad {what} in record"));
+        let point = rec
+            .literals
+            .get("tframe_trans")
+            .and_then(|t| parse_pos(t).ok())
+            .ok_or_else(|| bad("tframe_trans"))?;
+        let rot = rec
+            .literals
+            .get("tframe_rot")
+            .and_then(|t| parse_orient(t).ok())
+            .ok_or_else(|| bad("tframe_rot"))?;
+        let standoff_mm = rec
+            .literals
+            .get("standoff")
+            .and_then(|t| t.parse::<f64>().ok())
+            .filter(|v| v.is_finite())
+            .unwrap_or(self.config.standoff_mm);
+        Ok(LaserTool {
+            point,
+            dir: rot * nalgebra::Vector3::z(),
+            standoff_mm,
+        })
+    }
+
+    fn latest(&self, procedure: &str, object: &str) -> Result<&CalibrationRecord, ErrorReply> {
+        self.known
+            .iter()
+            .rev()
+            .find(|r| r.procedure == procedure && r.object == object)
+            .ok_or_else(|| {
+                ErrorReply::new(414, format!("no {procedure} calibration named {object}"))
+            })
+    }
+
+    fn start(
+        &mut self,
+        now: Nanos,
+        kind: ProcedureKind,
+        object: String,
+        tool: Option<String>,
+    ) -> Result<String, ErrorReply> {
+        if let Some(r) = &self.run {
+            return Err(ErrorReply::new(
+                413,
+                format!("run {} ({}) is running", r.id, r.kind.name()),
+            ));
+        }
+        let need_tool = || {
+            tool.clone().ok_or_else(|| {
+                ErrorReply::new(404, format!("START {} needs a tool name", kind.name()))
+            })
+        };
+        let procedure: Box<dyn Procedure> = match kind {
+            ProcedureKind::LaserTool => Box::new(LaserToolRun::new(&self.config)),
+            ProcedureKind::ThreePlane => {
+                Box::new(ThreePlaneRun::new(self.laser_tool(&need_tool()?)?))
+            }
+            ProcedureKind::UshapeTool => Box::new(UshapeToolRun::new()),
+            other => {
+                return Err(ErrorReply::new(
+                    414,
+                    format!("procedure {} is not available in this build", other.name()),
+                ))
+            }
+        };
+        let id = self.next_run_id;
+        self.next_run_id += 1;
+        let span =
+            tracing::info_span!("run", run_id = id, procedure = kind.name(), object = %object);
+        {
+            let _g = span.enter();
+            tracing::info!(tool = ?tool, "run started");
+        }
+        self.finished = None;
+        self.run = Some(Run {
+            id,
+            kind,
+            object,
+            tool,
+            span,
+            last_request: now,
+            step_since: now,
+            begun: HashMap::new(),
+            procedure,
+            inputs: Vec::new(),
+        });
+        Ok(format!("RUN {id}"))
+    }
+
+    fn window_ctx<'a>(
+        config: &'a ProcedureConfig,
+        track: &'a PoseTrack,
+        laser: &'a [LaserReading],
+        edges: &'a [EdgeEvent],
+        edge_gaps: &[Nanos],
+        now: Nanos,
+        since: Nanos,
+    ) -> Ctx<'a> {
+        Ctx {
+            now,
+            since,
+            track,
+            laser,
+            edges,
+            edges_lost: edge_gaps.iter().any(|g| *g >= since && *g <= now),
+            config,
+        }
+    }
+
+    fn window_data(&self, since: Nanos, now: Nanos) -> (Vec<LaserReading>, Vec<EdgeEvent>) {
+        let laser = self
+            .laser
+            .iter()
+            .filter(|r| r.stamp >= since && r.stamp <= now)
+            .copied()
+            .collect();
+        let edges = self
+            .edges
+            .iter()
+            .filter(|e| e.stamp >= since && e.stamp <= now)
+            .copied()
+            .collect();
+        (laser, edges)
+    }
+
+    fn end(
+        &mut self,
+        now: Nanos,
+        step: crate::protocol::request::Step,
+    ) -> Result<Response, ErrorReply> {
+        let since = {
+            let run = self.running(now)?;
+            run.begun.get(&step).copied().unwrap_or(run.step_since)
+        };
+        let (laser, edges) = self.window_data(since, now);
+        let ctx = Self::window_ctx(
+            &self.config,
+            &self.track,
+            &laser,
+            &edges,
+            &self.edge_gaps,
+            now,
+            since,
+        );
+        let samples = self.track.samples_between(since, now);
+        let Some(run) = self.run.as_mut() else {
+            return Err(ErrorReply::new(412, "no procedure is running"));
+        };
+        let _g = run.span.clone().entered();
+        let result = run.procedure.end(step, &ctx);
+        match &result {
+            Ok(body) => {
+                tracing::info!(step = step.name(), result = %body, laser = laser.len(), edges = edges.len(), "step ended")
+            }
+            Err(e) => {
+                tracing::warn!(step = step.name(), code = e.code, reason = %e.reason, "step refused")
+            }
+        }
+        if result.is_ok() {
+            run.inputs.push(window_json(
+                step.name(),
+                since,
+                now,
+                &samples,
+                &laser,
+                &edges,
+            ));
+        }
+        run.begun.remove(&step);
+        Ok(Response::line(ok(&result?)))
+    }
+
+    fn measure(&mut self, now: Nanos, face: u32, index: u32) -> Result<Response, ErrorReply> {
+        self.running(now)?;
+        let since = now - from_ms(self.config.settle_ms);
+        let (laser, edges) = self.window_data(since, now);
+        let ctx = Self::window_ctx(
+            &self.config,
+            &self.track,
+            &laser,
+            &edges,
+            &self.edge_gaps,
+            now,
+            since,
+        );
+        let samples = self.track.samples_between(since, now);
+        let Some(run) = self.run.as_mut() else {
+            return Err(ErrorReply::new(412, "no procedure is running"));
+        };
+        let _g = run.span.clone().entered();
+        let result = run.procedure.measure(face, index, &ctx);
+        match &result {
+            Ok(body) => {
+                tracing::info!(step = "measure", face, index, result = %body, readings = laser.len(), "point measured")
+            }
+            Err(e) => {
+                tracing::warn!(step = "measure", face, index, code = e.code, reason = %e.reason, "measure refused")
+            }
+        }
+        if result.is_ok() {
+            run.inputs
+                .push(window_json("MEASURE", since, now, &samples, &laser, &edges));
+        }
+        Ok(Response::line(ok(&result?)))
+    }
+
+    fn finish(&mut self, now: Nanos) -> Result<Response, ErrorReply> {
+        self.running(now)?;
+        let Some(mut run) = self.run.take() else {
+            return Err(ErrorReply::new(412, "no procedure is running"));
+        };
+        let _g = run.span.clone().entered();
+        let outcome = match run.procedure.finish(&self.config) {
+            Ok(o) => o,
+            Err(e) if e.code == 409 || e.code == 432 => {
+                // Not a verdict on the data: the run goes on.
+                self.run = Some(run);
+                return Err(e);
+            }
+            Err(e) => {
+                tracing::warn!(code = e.code, reason = %e.reason, "run refused: discarded");
+                return Err(e);
+            }
+        };
+        let quality = match check_quality(&self.config, outcome.quality.clone()) {
+            Ok(q) => q,
+            Err(e) => {
+                tracing::warn!(reason = %e.reason, "quality check failed: discarded");
+                return Err(e);
+            }
+        };
+        tracing::info!(
+            mean_mm = quality.mean_error_mm,
+            max_mm = quality.max_error_mm,
+            sigma_mm = quality.sigma_mm,
+            sigma_deg = quality.sigma_deg,
+            "run finished"
+        );
+        let record = self.record(&mut run, now, outcome, quality.clone());
+        self.finished = Some(Finished {
+            literals: record.literals.clone(),
+            quality: Some(quality),
+        });
+        self.known.push(record.clone());
+        Ok(Response {
+            reply: ok(&format!("DONE {}", run.id)),
+            effects: vec![Effect::Save(Box::new(record))],
+        })
+    }
+
+    fn record(
+        &self,
+        run: &mut Run,
+        now: Nanos,
+        outcome: Outcome,
+        quality: Quality,
+    ) -> CalibrationRecord {
+        CalibrationRecord {
+            procedure: run.kind.name().into(),
+            object: run.object.clone(),
+            run_id: run.id,
+            finished_at: String::new(),
+            finished_mono_ns: now,
+            literals: outcome.literals,
+            quality,
+            diagnostics: json!({
+                "tool": run.tool,
+                "solve": outcome.diagnostics,
+                "steps": run.procedure.diagnostics(),
+            }),
+            inputs: Value::Array(std::mem::take(&mut run.inputs)),
+            config: serde_json::to_value(&self.config).unwrap_or(Value::Null),
+            drift_mm: None,
+            drift_flagged: false,
+        }
+    }
+
+    fn get(&mut self, now: Nanos, key: &str, index: Option<u32>) -> Result<String, ErrorReply> {
+        if let Some(run) = self.run.as_mut() {
+            run.last_request = now;
+            if let Some(r) = run.procedure.get(key, index) {
+                return r;
+            }
+        }
+        let Some(f) = &self.finished else {
+            return Err(ErrorReply::new(
+                414,
+                format!("no result {key}: nothing finished"),
+            ));
+        };
+        if key == "quality" {
+            return f
+                .quality
+                .as_ref()
+                .map(quality_body)
+                .ok_or_else(|| ErrorReply::new(414, "the last result has no quality"));
+        }
+        f.literals
+            .get(key)
+            .cloned()
+            .ok_or_else(|| ErrorReply::new(414, format!("no result key {key}")))
+    }
+}
+
+/// Applies the configured limits: the figures pass, or `ERR 423` names the first that
+/// does not. NaN never passes.
+fn check_quality(config: &ProcedureConfig, mut q: Quality) -> Result<Quality, ErrorReply> {
+    let mut checks = vec![
+        ("mean", q.mean_error_mm, config.max_mean_mm),
+        ("max", q.max_error_mm, config.max_max_mm),
+        ("sigma", q.sigma_mm, config.max_sigma_mm),
+    ];
+    if let Some(a) = q.sigma_deg {
+        checks.push(("ang", a, config.max_sigma_deg));
+    }
+    let failed: Vec<String> = checks
+        .iter()
+        .filter(|(_, v, limit)| !(v.is_finite() && v <= limit))
+        .map(|(name, v, limit)| format!("{name} {v:.4} > {limit}"))
+        .collect();
+    if let Some(first) = failed.first() {
+        return Err(ErrorReply::new(
+            423,
+            format!("quality: {first}; do not apply, redo"),
+        ));
+    }
+    q.ok = true;
+    q.reasons.clear();
+    Ok(q)
+}
+
+fn window_json(
+    step: &str,
+    since: Nanos,
+    now: Nanos,
+    samples: &[(Nanos, Pose)],
+    laser: &[LaserReading],
+    edges: &[EdgeEvent],
+) -> Value {
+    json!({
+        "step": step,
+        "from_ns": since,
+        "to_ns": now,
+        "samples": samples.iter().map(|(t, p)| {
+            let q = p.quat_abb();
+            json!([t, p.trans.x, p.trans.y, p.trans.z, q[0], q[1], q[2], q[3]])
+        }).collect::<Vec<_>>(),
+        "laser": laser,
+        "edges": edges,
+    })
 }

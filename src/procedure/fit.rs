@@ -337,7 +337,11 @@ pub fn fit_line2(s: &[f64], r: &[f64]) -> Option<LineFit2> {
     let b = ssr / sss;
     let a = mr - b * ms;
     let res: Vec<f64> = s.iter().zip(r).map(|(x, y)| y - (a + b * x)).collect();
-    Some(LineFit2 { a, b, rms: rms(&res) })
+    Some(LineFit2 {
+        a,
+        b,
+        rms: rms(&res),
+    })
 }
 
 /// The edge of a scan profile: where the first straight segment meets the second.
@@ -402,10 +406,7 @@ pub fn two_line_edge(
             reason: "too few points",
         });
     };
-    let (Some(l1), Some(l2)) = (
-        fit_line2(&s[..k], &r[..k]),
-        fit_line2(&s[k..n], &r[k..n]),
-    ) else {
+    let (Some(l1), Some(l2)) = (fit_line2(&s[..k], &r[..k]), fit_line2(&s[k..n], &r[k..n])) else {
         return Err(FitError::NoEdge {
             reason: "a segment has no extent",
         });
@@ -524,11 +525,12 @@ mod tests {
 
     #[test]
     fn collinear_points_are_refused() {
-        let pts = [Vec3::zeros(), Vec3::new(1.0, 1.0, 0.0), Vec3::new(2.0, 2.0, 0.0)];
-        assert!(matches!(
-            fit_circle(&pts),
-            Err(FitError::Collinear { .. })
-        ));
+        let pts = [
+            Vec3::zeros(),
+            Vec3::new(1.0, 1.0, 0.0),
+            Vec3::new(2.0, 2.0, 0.0),
+        ];
+        assert!(matches!(fit_circle(&pts), Err(FitError::Collinear { .. })));
     }
 
     #[test]

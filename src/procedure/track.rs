@@ -32,7 +32,9 @@ pub enum TrackError {
         last_ms: f64,
     },
     /// The two samples around the stamp are too far apart to interpolate.
-    #[error("pose samples {gap_ms:.1} ms apart around stamp {stamp_ms:.1} ms (limit {limit_ms:.1})")]
+    #[error(
+        "pose samples {gap_ms:.1} ms apart around stamp {stamp_ms:.1} ms (limit {limit_ms:.1})"
+    )]
     Gap {
         /// The stamp, ms.
         stamp_ms: f64,
@@ -173,7 +175,9 @@ impl PoseTrack {
 
     /// The newest sample, if any, on the daemon clock.
     pub fn latest(&self) -> Option<(Nanos, Pose)> {
-        self.samples.back().map(|s| (self.to_daemon(s.ctrl), s.pose))
+        self.samples
+            .back()
+            .map(|s| (self.to_daemon(s.ctrl), s.pose))
     }
 }
 

@@ -71,7 +71,10 @@ fn printable(s: &str) -> bool {
 /// Writes a number with `decimals` places, never `-0.000`.
 fn num(v: f64, decimals: usize) -> String {
     let s = format!("{v:.decimals$}");
-    if s.trim_start_matches('-').bytes().all(|b| b == b'0' || b == b'.') {
+    if s.trim_start_matches('-')
+        .bytes()
+        .all(|b| b == b'0' || b == b'.')
+    {
         s.trim_start_matches('-').to_string()
     } else {
         s

@@ -1,0 +1,371 @@
+//! `laser-tool` (4.3.1): the laser beam in the flange frame, from scans across the inner
+//! edge of a bevelled cylinder.
+//!
+//! Each `END SCAN` finds the inner edge in the scan's profile by the two-line least
+//! squares of 4.3.1.3 and answers the flange position there; `END STATION` fits the circle
+//! through its three edge positions; `FINISH` takes the beam direction from stations 1
+//! and 2 (one orientation, two heights: `c₁ − c₂ = R (L₂ − L₁) d`) and the tool point from
+//! the four-point solve over all stations, each centre moved to the standoff reading.
+//!
+//! Pure state machine: the data arrive in each call's [`Ctx`].
+
+use super::common::{
+    finite_or, jv, not_enough, out_of_order, refused, scan_profile, Ctx, Outcome, Procedure,
+};
+use super::config::ProcedureConfig;
+use super::fit::{fit_circle, two_line_edge, Circle};
+use crate::geometry::{angle_between_deg, rot_with_z_along, Pose, Rot, Vec3};
+use crate::protocol::reply::{figure, ErrorReply};
+use crate::protocol::request::{Nominal, Step};
+use crate::rapid::literal::{format_orient, format_pos};
+use crate::record::Quality;
+use crate::solve::fourpoint::{self, FourPointConfig};
+use serde_json::{json, Value};
+use std::collections::BTreeMap;
+
+/// Scans per station.
+pub const SCANS_PER_STATION: usize = 3;
+/// Fewest stations for `FINISH`.
+pub const MIN_STATIONS: usize = 5;
+
+#[derive(Debug, Clone)]
+struct ScanFix {
+    flange: Pose,
+    reading: f64,
+    rms: f64,
+    kink: f64,
+    counts: (usize, usize),
+    invalid: usize,
+}
+
+#[derive(Debug, Clone)]
+struct Station {
+    scans: Vec<ScanFix>,
+    circle: Option<Circle>,
+}
+
+impl Station {
+    fn rot(&self) -> Option<Rot> {
+        self.scans.first().map(|s| s.flange.rot)
+    }
+
+    fn reading(&self) -> f64 {
+        self.scans.iter().map(|s| s.reading).sum::<f64>() / self.scans.len().max(1) as f64
+    }
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Phase {
+    Between,
+    Station,
+    Scan,
+}
+
+/// The laser-tool state machine.
+#[derive(Debug, Clone)]
+pub struct LaserToolRun {
+    standoff_mm: f64,
+    phase: Phase,
+    stations: Vec<Station>,
+}
+
+impl LaserToolRun {
+    /// A new run with the configured default standoff.
+    pub fn new(config: &ProcedureConfig) -> Self {
+        Self {
+            standoff_mm: config.standoff_mm,
+            phase: Phase::Between,
+            stations: Vec::new(),
+        }
+    }
+
+    fn current(&mut self) -> Result<&mut Station, ErrorReply> {
+        self.stations
+            .last_mut()
+            .ok_or_else(|| out_of_order("no station begun"))
+    }
+
+    fn end_scan(&mut self, ctx: &Ctx) -> Result<String, ErrorReply> {
+        let profile = scan_profile(ctx)?;
+        let edge = two_line_edge(
+            &profile.s,
+            &profile.r,
+            ctx.config.min_readings,
+            ctx.config.min_kink,
+        )
+        .map_err(|e| not_enough(format!("{e}; redo the scan")))?;
+        let Some(flange) = profile.pose_at_s(edge.s) else {
+            return Err(not_enough("scan: edge outside the sampled poses"));
+        };
+        let max_tilt = ctx.config.max_station_tilt_deg;
+        let station = self.current()?;
+        if let Some(rot) = station.rot() {
+            let tilt = angle_between_deg(&rot, &flange.rot);
+            if tilt > max_tilt {
+                return Err(refused(format!(
+                    "scan orientation differs from the station's by {tilt:.3} deg"
+                )));
+            }
+        }
+        tracing::info!(
+            step = "scan",
+            s_mm = edge.s,
+            reading_mm = edge.r,
+            rms_mm = edge.rms,
+            kink = edge.kink,
+            readings = profile.r.len(),
+            "inner edge found"
+        );
+        station.scans.push(ScanFix {
+            flange,
+            reading: edge.r,
+            rms: edge.rms,
+            kink: edge.kink,
+            counts: edge.counts,
+            invalid: profile.invalid,
+        });
+        self.phase = Phase::Station;
+        Ok(format_pos(&flange.trans))
+    }
+
+    fn end_station(&mut self) -> Result<String, ErrorReply> {
+        let station = self.current()?;
+        if station.scans.len() != SCANS_PER_STATION {
+            return Err(out_of_order(format!(
+                "station has {} scans, {SCANS_PER_STATION} needed",
+                station.scans.len()
+            )));
+        }
+        let pts: Vec<Vec3> = station.scans.iter().map(|s| s.flange.trans).collect();
+        let circle = fit_circle(&pts).map_err(|e| refused(format!("station: {e}; redo it")))?;
+        let spread = reading_spread(station);
+        tracing::info!(
+            step = "station",
+            radius_mm = circle.radius,
+            reading_mm = station.reading(),
+            reading_spread_mm = spread,
+            "station centre"
+        );
+        station.circle = Some(circle);
+        self.phase = Phase::Between;
+        Ok(format_pos(&circle.center))
+    }
+
+    fn solve(&self, config: &ProcedureConfig) -> Result<Outcome, ErrorReply> {
+        if self.stations.len() < MIN_STATIONS {
+            return Err(not_enough(format!(
+                "{} stations, at least {MIN_STATIONS} needed",
+                self.stations.len()
+            )));
+        }
+        let mut centres = Vec::new();
+        for (k, st) in self.stations.iter().enumerate() {
+            let (Some(c), Some(rot)) = (st.circle, st.rot()) else {
+                return Err(not_enough(format!("station {} is not complete", k + 1)));
+            };
+            centres.push((c, rot, st.reading()));
+        }
+        let [(c1, r1, l1), (c2, r2, l2), ..] = centres.as_slice() else {
+            return Err(not_enough("stations 1 and 2 are needed"));
+        };
+        let tilt = angle_between_deg(r1, r2);
+        if tilt > config.max_station_tilt_deg {
+            return Err(refused(format!(
+                "stations 1 and 2 differ in orientation by {tilt:.3} deg"
+            )));
+        }
+        let dl = l2 - l1;
+        if dl.abs() < config.min_station_dz_mm {
+            return Err(refused(format!(
+                "stations 1 and 2 readings differ by {dl:.3} mm: beam axis unobservable"
+            )));
+        }
+        let dir_b = (c1.center - c2.center) / dl;
+        let stretch = dir_b.norm();
+        let dir_e = finite_or(&(r1.inverse() * dir_b.normalize()), "beam direction")?;
+        // Each station centre moved along the beam to the standoff reading: the flange
+        // position that would put the standoff point on the circle's centre.
+        let poses: Vec<Pose> = centres
+            .iter()
+            .map(|(c, rot, l)| Pose::new(c.center + rot * (dir_e * (l - self.standoff_mm)), *rot))
+            .collect();
+        let fp_cfg = FourPointConfig {
+            sigma_position_mm: config.robot_sigma_mm.max(1e-6),
+            ..FourPointConfig::default()
+        };
+        let fp = fourpoint::solve(&poses, &fp_cfg).map_err(refused)?;
+        let point_sigma = config.laser_sigma_mm.max(config.robot_sigma_mm);
+        let centre_sigma = centres
+            .iter()
+            .map(|(c, _, _)| c.dilution * c.rms_mm.max(point_sigma))
+            .fold(0.0, f64::max);
+        let sigma_deg = (centre_sigma * std::f64::consts::SQRT_2 / dl.abs()).to_degrees();
+        let sigma_mm = fp.tcp_sigma_mm.iter().copied().fold(0.0, f64::max);
+        let rot = rot_with_z_along(&dir_e).map_err(refused)?;
+        let mut literals = BTreeMap::new();
+        literals.insert("tframe_trans".into(), format_pos(&fp.tcp));
+        literals.insert("tframe_rot".into(), format_orient(&rot));
+        literals.insert("standoff".into(), figure(self.standoff_mm));
+        let quality = Quality {
+            mean_error_mm: fp.mean_error_mm,
+            max_error_mm: fp.max_error_mm,
+            sigma_mm,
+            sigma_deg: Some(sigma_deg),
+            ok: true,
+            reasons: vec![],
+        };
+        tracing::info!(
+            step = "finish",
+            tcp = ?fp.tcp,
+            mean_mm = fp.mean_error_mm,
+            max_mm = fp.max_error_mm,
+            sigma_deg,
+            "laser tool solved"
+        );
+        Ok(Outcome {
+            literals,
+            quality,
+            diagnostics: json!({
+                "beam_dir_e": jv(&dir_e),
+                "beam_scale": stretch,
+                "calibrator_centre_b": jv(&fp.fixed_point),
+                "fourpoint": {
+                    "method": fp.method.name(),
+                    "per_pose_error_mm": fp.per_pose_error_mm,
+                    "observability": fp.observability,
+                    "outlier": fp.outlier,
+                    "tcp_sigma_mm": jv(&fp.tcp_sigma_mm),
+                },
+            }),
+        })
+    }
+}
+
+fn reading_spread(st: &Station) -> f64 {
+    let (lo, hi) = st
+        .scans
+        .iter()
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), s| {
+            (lo.min(s.reading), hi.max(s.reading))
+        });
+    if hi >= lo {
+        hi - lo
+    } else {
+        0.0
+    }
+}
+
+impl Procedure for LaserToolRun {
+    fn step_name(&self) -> &'static str {
+        match self.phase {
+            Phase::Scan => "SCAN",
+            Phase::Station => "STATION",
+            Phase::Between if self.stations.len() >= MIN_STATIONS => "READY",
+            Phase::Between if self.stations.is_empty() => "SETUP",
+            Phase::Between => "STATION",
+        }
+    }
+
+    fn nom(&mut self, nominal: &Nominal) -> Result<(), ErrorReply> {
+        match nominal {
+            Nominal::Standoff(mm) if self.stations.is_empty() => {
+                if !(*mm > 0.0) {
+                    return Err(ErrorReply::new(405, "standoff must be positive"));
+                }
+                self.standoff_mm = *mm;
+                Ok(())
+            }
+            Nominal::Standoff(_) => Err(out_of_order("NOM STANDOFF only before station 1")),
+            _ => Err(out_of_order("laser-tool takes NOM STANDOFF only")),
+        }
+    }
+
+    fn begin(&mut self, step: Step, n: Option<u32>) -> Result<(), ErrorReply> {
+        match (step, self.phase) {
+            (Step::Station, Phase::Between) => {
+                let next = self.stations.len() as u32 + 1;
+                if n.is_some_and(|k| k != next) {
+                    return Err(out_of_order(format!("station {next} is next")));
+                }
+                self.stations.push(Station {
+                    scans: vec![],
+                    circle: None,
+                });
+                self.phase = Phase::Station;
+                Ok(())
+            }
+            (Step::Scan, Phase::Station) => {
+                let done = self.stations.last().map_or(0, |s| s.scans.len());
+                if done >= SCANS_PER_STATION {
+                    return Err(out_of_order("station already has 3 scans: END STATION"));
+                }
+                self.phase = Phase::Scan;
+                Ok(())
+            }
+            (s, p) => Err(out_of_order(format!(
+                "BEGIN {} does not fit {}",
+                s.name(),
+                phase_word(p)
+            ))),
+        }
+    }
+
+    fn end(&mut self, step: Step, ctx: &Ctx) -> Result<String, ErrorReply> {
+        match (step, self.phase) {
+            (Step::Scan, Phase::Scan) => {
+                let r = self.end_scan(ctx);
+                if r.is_err() {
+                    // The scan is discarded; the station waits for it again.
+                    self.phase = Phase::Station;
+                }
+                r
+            }
+            (Step::Station, Phase::Station) => self.end_station(),
+            (s, p) => Err(out_of_order(format!(
+                "END {} does not fit {}",
+                s.name(),
+                phase_word(p)
+            ))),
+        }
+    }
+
+    fn finish(&mut self, config: &ProcedureConfig) -> Result<Outcome, ErrorReply> {
+        if self.phase != Phase::Between {
+            return Err(out_of_order("FINISH inside a station"));
+        }
+        self.solve(config)
+    }
+
+    fn diagnostics(&self) -> Value {
+        let stations: Vec<Value> = self
+            .stations
+            .iter()
+            .map(|st| {
+                json!({
+                    "centre": st.circle.map(|c| jv(&c.center)),
+                    "radius_mm": st.circle.map(|c| c.radius),
+                    "circle_rms_mm": st.circle.map(|c| c.rms_mm),
+                    "reading_mm": st.reading(),
+                    "reading_spread_mm": reading_spread(st),
+                    "scans": st.scans.iter().map(|s| json!({
+                        "flange": jv(&s.flange.trans),
+                        "reading_mm": s.reading,
+                        "edge_rms_mm": s.rms,
+                        "kink": s.kink,
+                        "segments": [s.counts.0, s.counts.1],
+                        "invalid_readings": s.invalid,
+                    })).collect::<Vec<_>>(),
+                })
+            })
+            .collect();
+        json!({ "standoff_mm": self.standoff_mm, "stations": stations })
+    }
+}
+
+fn phase_word(p: Phase) -> &'static str {
+    match p {
+        Phase::Between => "the wait between stations",
+        Phase::Station => "an open station",
+        Phase::Scan => "an open scan",
+    }
+}

@@ -1,0 +1,326 @@
+//! `ushape-tool` (4.4.1): the U-tool's beam crossing in B and the rod calibrator's TCP.
+//!
+//! Each `END LOOP` solves the loop's eight edges for the flange position with the rod
+//! axis through the crossing (4.4.1.2); loops 2 (re-centred) and 3 (lifted) give the rod
+//! axis in E. Each `END TIP` takes the flange pose when the last beam cleared during the
+//! lift along the axis, and moves it back along the axis by the recovery of equation 12
+//! (the tip centre stands `r·cos(angle 1)` above the beams when the rim clears, angle 1
+//! between the axis and the beam plane). `FINISH` is the four-point solve over the tips:
+//! the TCP in E and the crossing in B.
+//!
+//! Pure state machine: the data arrive in each call's [`Ctx`].
+
+use super::common::{
+    jv, last_clear, not_enough, out_of_order, refused, solve_loop, Ctx, LoopFix, Outcome, Procedure,
+};
+use super::config::ProcedureConfig;
+use crate::geometry::{rot_with_z_along, Pose, Rot, Vec3};
+use crate::protocol::reply::{figure, ErrorReply};
+use crate::protocol::request::{Nominal, Step};
+use crate::rapid::literal::{format_orient, format_pos};
+use crate::record::Quality;
+use crate::solve::fourpoint::{self, FourPointConfig};
+use serde_json::{json, Value};
+use std::collections::BTreeMap;
+
+/// Loops before the tips (find, re-centre, lift).
+pub const AXIS_LOOPS: usize = 3;
+/// Fewest tip orientations for `FINISH`.
+pub const MIN_TIPS: usize = 4;
+
+#[derive(Debug, Clone, Copy)]
+struct LoopRec {
+    fix: LoopFix,
+    rot: Rot,
+}
+
+#[derive(Debug, Clone, Copy)]
+struct TipRec {
+    raw: Pose,
+    corrected: Pose,
+    tilt_deg: f64,
+    recovery_mm: f64,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Phase {
+    Between,
+    Loop,
+    Tip,
+}
+
+/// The rod axis found by loops 2 and 3.
+#[derive(Debug, Clone, Copy)]
+struct Axis {
+    in_e: Vec3,
+    plane_up_b: Vec3,
+    lift_mm: f64,
+}
+
+/// The ushape-tool state machine.
+#[derive(Debug, Clone)]
+pub struct UshapeToolRun {
+    radius_mm: Option<f64>,
+    phase: Phase,
+    loops: Vec<LoopRec>,
+    axis: Option<Axis>,
+    tips: Vec<TipRec>,
+}
+
+impl Default for UshapeToolRun {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+impl UshapeToolRun {
+    /// A new run.
+    pub fn new() -> Self {
+        Self {
+            radius_mm: None,
+            phase: Phase::Between,
+            loops: vec![],
+            axis: None,
+            tips: vec![],
+        }
+    }
+
+    fn end_loop(&mut self, ctx: &Ctx) -> Result<String, ErrorReply> {
+        let fix = solve_loop(ctx)?;
+        let Some(rot) = ctx.track.pose_at(fix.mids[0].blocked).ok().map(|p| p.rot) else {
+            return Err(not_enough("loop: no pose at its first edge"));
+        };
+        tracing::info!(
+            step = "loop",
+            n = self.loops.len() + 1,
+            beam_angle_deg = fix.closest.angle_deg,
+            skew_mm = fix.closest.distance,
+            "loop solved"
+        );
+        self.loops.push(LoopRec { fix, rot });
+        if self.loops.len() == AXIS_LOOPS {
+            self.axis = Some(self.axis_from_loops()?);
+        }
+        Ok(format_pos(&fix.closest.midpoint))
+    }
+
+    fn axis_from_loops(&self) -> Result<Axis, ErrorReply> {
+        let [first, .., second, third] = self.loops.as_slice() else {
+            return Err(not_enough("three loops needed for the axis"));
+        };
+        let (f2, f3) = (second.fix.closest.midpoint, third.fix.closest.midpoint);
+        let lift = f3 - f2;
+        if lift.norm() < 5.0 {
+            return Err(refused(format!(
+                "loop 3 is only {:.2} mm from loop 2: lift 20 mm",
+                lift.norm()
+            )));
+        }
+        let mut up = first.fix.lines[0]
+            .dir
+            .cross(&first.fix.lines[1].dir)
+            .normalize();
+        if up.dot(&lift) < 0.0 {
+            up = -up;
+        }
+        // The axis crossing the beams moves toward the tip as the flange rises.
+        let dir_b = -lift.normalize();
+        Ok(Axis {
+            in_e: third.rot.inverse() * dir_b,
+            plane_up_b: up,
+            lift_mm: lift.norm(),
+        })
+    }
+
+    fn end_tip(&mut self, ctx: &Ctx) -> Result<String, ErrorReply> {
+        let (Some(axis), Some(radius)) = (self.axis, self.radius_mm) else {
+            return Err(out_of_order("TIP before the axis (3 loops) and NOM RADIUS"));
+        };
+        let (raw, _) = last_clear(ctx, &[1, 2])?;
+        let axis_b = raw.rot * axis.in_e;
+        let cos_tilt = (-axis_b).dot(&axis.plane_up_b).clamp(-1.0, 1.0);
+        if cos_tilt < 0.5 {
+            return Err(refused(format!(
+                "rod tilted {:.1} deg from the beam-plane normal (60 max)",
+                cos_tilt.acos().to_degrees()
+            )));
+        }
+        let tilt_deg = cos_tilt.acos().to_degrees();
+        let angle1 = 90.0 - tilt_deg;
+        let recovery_mm = super::calc::recovery_eq12(angle1, radius);
+        let corrected = Pose::new(raw.trans + axis_b * (recovery_mm / cos_tilt), raw.rot);
+        tracing::info!(step = "tip", tilt_deg, recovery_mm, "tip found");
+        self.tips.push(TipRec {
+            raw,
+            corrected,
+            tilt_deg,
+            recovery_mm,
+        });
+        Ok(format_pos(&corrected.trans))
+    }
+
+    fn solve(&self, config: &ProcedureConfig) -> Result<Outcome, ErrorReply> {
+        let Some(axis) = self.axis else {
+            return Err(not_enough("the axis loops are not done"));
+        };
+        if self.tips.len() < MIN_TIPS {
+            return Err(not_enough(format!(
+                "{} tips, at least {MIN_TIPS} needed",
+                self.tips.len()
+            )));
+        }
+        let poses: Vec<Pose> = self.tips.iter().map(|t| t.corrected).collect();
+        let cfg = FourPointConfig {
+            sigma_position_mm: config.robot_sigma_mm.max(1e-6),
+            ..FourPointConfig::default()
+        };
+        let fp = fourpoint::solve(&poses, &cfg).map_err(refused)?;
+        let rot = rot_with_z_along(&axis.in_e).map_err(refused)?;
+        let sigma_deg =
+            (config.robot_sigma_mm * std::f64::consts::SQRT_2 / axis.lift_mm).to_degrees();
+        let mut literals = BTreeMap::new();
+        literals.insert("tframe_trans".into(), format_pos(&fp.tcp));
+        literals.insert("tframe_rot".into(), format_orient(&rot));
+        literals.insert("crossing".into(), format_pos(&fp.fixed_point));
+        literals.insert("axis_rot".into(), format_orient(&rot));
+        if let Some(r) = self.radius_mm {
+            literals.insert("radius".into(), figure(r));
+        }
+        Ok(Outcome {
+            literals,
+            quality: Quality {
+                mean_error_mm: fp.mean_error_mm,
+                max_error_mm: fp.max_error_mm,
+                sigma_mm: fp.tcp_sigma_mm.iter().copied().fold(0.0, f64::max),
+                sigma_deg: Some(sigma_deg),
+                ok: true,
+                reasons: vec![],
+            },
+            diagnostics: json!({
+                "fourpoint": {
+                    "method": fp.method.name(),
+                    "per_pose_error_mm": fp.per_pose_error_mm,
+                    "observability": fp.observability,
+                    "outlier": fp.outlier,
+                },
+                "axis_e": jv(&axis.in_e),
+                "beam_plane_up_b": jv(&axis.plane_up_b),
+            }),
+        })
+    }
+}
+
+impl Procedure for UshapeToolRun {
+    fn step_name(&self) -> &'static str {
+        match self.phase {
+            Phase::Loop => "LOOP",
+            Phase::Tip => "TIP",
+            Phase::Between if self.radius_mm.is_none() => "SETUP",
+            Phase::Between if self.loops.len() < AXIS_LOOPS => "LOOP",
+            Phase::Between if self.tips.len() >= MIN_TIPS => "READY",
+            Phase::Between => "TIP",
+        }
+    }
+
+    fn nom(&mut self, nominal: &Nominal) -> Result<(), ErrorReply> {
+        match nominal {
+            Nominal::Radius(r) if self.loops.is_empty() => {
+                if !(*r > 0.0) {
+                    return Err(ErrorReply::new(405, "radius must be positive"));
+                }
+                self.radius_mm = Some(*r);
+                Ok(())
+            }
+            Nominal::Radius(_) => Err(out_of_order("NOM RADIUS only before loop 1")),
+            _ => Err(out_of_order("ushape-tool takes NOM RADIUS only")),
+        }
+    }
+
+    fn begin(&mut self, step: Step, n: Option<u32>) -> Result<(), ErrorReply> {
+        if self.phase != Phase::Between {
+            return Err(out_of_order(format!(
+                "BEGIN {} inside an open step",
+                step.name()
+            )));
+        }
+        if self.radius_mm.is_none() {
+            return Err(out_of_order("NOM RADIUS first"));
+        }
+        match step {
+            Step::Loop => {
+                let next = self.loops.len() as u32 + 1;
+                if n.is_some_and(|k| k != next) {
+                    return Err(out_of_order(format!("loop {next} is next")));
+                }
+                self.phase = Phase::Loop;
+                Ok(())
+            }
+            Step::Tip if self.axis.is_some() => {
+                let next = self.tips.len() as u32 + 1;
+                if n.is_some_and(|k| k != next) {
+                    return Err(out_of_order(format!("tip {next} is next")));
+                }
+                self.phase = Phase::Tip;
+                Ok(())
+            }
+            Step::Tip => Err(out_of_order("TIP before loops 1-3")),
+            other => Err(out_of_order(format!(
+                "ushape-tool has no {} step",
+                other.name()
+            ))),
+        }
+    }
+
+    fn end(&mut self, step: Step, ctx: &Ctx) -> Result<String, ErrorReply> {
+        let r = match (step, self.phase) {
+            (Step::Loop, Phase::Loop) => self.end_loop(ctx),
+            (Step::Tip, Phase::Tip) => self.end_tip(ctx),
+            (s, _) => {
+                return Err(out_of_order(format!(
+                    "END {} does not fit {}",
+                    s.name(),
+                    self.step_name()
+                )))
+            }
+        };
+        self.phase = Phase::Between;
+        r
+    }
+
+    fn get(&self, key: &str, _index: Option<u32>) -> Option<Result<String, ErrorReply>> {
+        match key {
+            "axis_rot" => Some(match self.axis {
+                Some(a) => rot_with_z_along(&a.in_e)
+                    .map(|r| format_orient(&r))
+                    .map_err(refused),
+                None => Err(out_of_order("axis_rot after loop 3")),
+            }),
+            _ => None,
+        }
+    }
+
+    fn finish(&mut self, config: &ProcedureConfig) -> Result<Outcome, ErrorReply> {
+        if self.phase != Phase::Between {
+            return Err(out_of_order("FINISH inside a step"));
+        }
+        self.solve(config)
+    }
+
+    fn diagnostics(&self) -> Value {
+        json!({
+            "radius_mm": self.radius_mm,
+            "loops": self.loops.iter().map(|l| json!({
+                "crossing_flange": jv(&l.fix.closest.midpoint),
+                "skew_mm": l.fix.closest.distance,
+                "beam_angle_deg": l.fix.closest.angle_deg,
+                "mids": l.fix.mids.iter().map(|m| json!({"beam": m.beam, "mid": jv(&m.mid)})).collect::<Vec<_>>(),
+            })).collect::<Vec<_>>(),
+            "tips": self.tips.iter().map(|t| json!({
+                "raw": jv(&t.raw.trans),
+                "corrected": jv(&t.corrected.trans),
+                "tilt_deg": t.tilt_deg,
+                "recovery_mm": t.recovery_mm,
+            })).collect::<Vec<_>>(),
+        })
+    }
+}
