@@ -277,7 +277,10 @@ mod tests {
         assert_eq!(bracket(&times, f64::NAN, 20.0), Bracket::Outside);
         assert_eq!(bracket(&times, 50.0, 100.0), Bracket::Inside { i: 1 });
         assert_eq!(bracket(&times, 0.0, 20.0), Bracket::Inside { i: 0 });
-        assert_eq!(bracket(&times, 20.0, 20.0), Bracket::Gap { i: 1, width: 40.0 });
+        assert_eq!(
+            bracket(&times, 20.0, 20.0),
+            Bracket::Gap { i: 1, width: 40.0 }
+        );
         assert_eq!(bracket(&[], 0.0, 1.0), Bracket::Outside);
     }
 

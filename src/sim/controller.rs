@@ -1,1 +1,454 @@
-//! Virtual-cell orchestration stub (controller), filled by the virtual-cell work.
+//! The virtual controller: executes a procedure's [`Sequence`] as the generated RAPID
+//! module does, against the simulated robot. Moves are planned on the [`Robot`]; each
+//! request is handed out as an [`Action::Send`] at the robot time it leaves the
+//! controller, and the reply is passed back with [`VirtualController::reply`] (checked
+//! for `OK`/`ERR`, its literal stored in the named variable, as `StrToVal` does).
+//!
+//! No I/O here: the cell ([`crate::sim::cell`]) carries the lines over the real socket
+//! and decides when things arrive. The controller never sees the truth, only replies.
+
+use crate::geometry::{rot_from_abb, Pose, Rot, Vec3};
+use crate::sequence::{Apply, Expect, Instr, Place, RotSrc, Sequence, Store, TargetDef, TransSrc};
+use crate::sim::robot::Robot;
+use std::collections::BTreeMap;
+
+/// Why the virtual controller stopped.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum ControllerError {
+    /// A reply did not start as the step expects (`ERR …` or the wrong `OK`); the run was
+    /// aborted as the RAPID module does.
+    #[error("'{line}' got '{reply}'")]
+    Refused {
+        /// The request.
+        line: String,
+        /// The reply.
+        reply: String,
+    },
+    /// A reply's literal could not be read into its variable.
+    #[error("'{line}': cannot read '{reply}' as a {kind}")]
+    BadLiteral {
+        /// The request.
+        line: String,
+        /// The reply.
+        reply: String,
+        /// `pos` or `orient`.
+        kind: &'static str,
+    },
+    /// The sequence names a robtarget or variable it never defines or fills.
+    #[error("sequence uses '{0}' before it is defined")]
+    Undefined(String),
+    /// A reply came when no request was outstanding.
+    #[error("reply '{0}' without a request")]
+    UnexpectedReply(String),
+}
+
+/// What the controller does next.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Action {
+    /// Send this request at robot time `at` (s); then call [`VirtualController::reply`].
+    Send {
+        /// The line, without terminator.
+        line: String,
+        /// Robot time the line leaves the controller, s.
+        at: f64,
+    },
+    /// An operator message (`TPWrite`) at robot time `at`.
+    Say {
+        /// The text.
+        text: String,
+        /// Robot time, s.
+        at: f64,
+    },
+    /// The pose reports start (`true`) or stop at robot time `at`.
+    Report {
+        /// On or off.
+        on: bool,
+        /// Robot time, s.
+        at: f64,
+    },
+    /// The sequence is complete.
+    Done(Outcome),
+}
+
+/// How a run ended.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct Outcome {
+    /// `FINISH` answered `OK DONE` and the result was written.
+    pub applied: bool,
+    /// The `FINISH` reply.
+    pub finish_reply: String,
+    /// Result literals fetched with `GET`, by key (without `OK `).
+    pub results: BTreeMap<String, String>,
+}
+
+#[derive(Debug, Clone, PartialEq)]
+enum Pending {
+    Plain {
+        line: String,
+        expect: Expect,
+        store: Option<Store>,
+    },
+    Finish(Apply),
+    Get {
+        key: String,
+    },
+    Abort,
+    Bye,
+}
+
+/// Executes one sequence.
+#[derive(Debug)]
+pub struct VirtualController {
+    seq: Sequence,
+    pc: usize,
+    targets: BTreeMap<String, Pose>,
+    pos: BTreeMap<String, Vec3>,
+    orient: BTreeMap<String, Rot>,
+    pending: Option<Pending>,
+    gets: Vec<String>,
+    outcome: Outcome,
+    failed: Option<ControllerError>,
+    finished: bool,
+}
+
+/// The result keys fetched after a successful `FINISH`, besides the applied ones.
+fn extra_gets(seq: &Sequence) -> Vec<String> {
+    let mut v = vec!["quality".to_string()];
+    if seq.procedure == crate::sequence::Procedure::UshapeTool {
+        v.push("crossing".to_string());
+    }
+    v
+}
+
+impl VirtualController {
+    /// A controller about to run `seq`.
+    pub fn new(seq: Sequence) -> Result<Self, ControllerError> {
+        let mut targets = BTreeMap::new();
+        for (name, def) in &seq.targets {
+            if let TargetDef::Const { trans, rot } = def {
+                let r = rot_from_abb(*rot).map_err(|_| ControllerError::Undefined(name.clone()))?;
+                targets.insert(name.clone(), Pose::new(Vec3::from(*trans), r));
+            }
+        }
+        Ok(Self {
+            seq,
+            pc: 0,
+            targets,
+            pos: BTreeMap::new(),
+            orient: BTreeMap::new(),
+            pending: None,
+            gets: Vec::new(),
+            outcome: Outcome::default(),
+            failed: None,
+            finished: false,
+        })
+    }
+
+    /// The sequence being run.
+    pub fn sequence(&self) -> &Sequence {
+        &self.seq
+    }
+
+    /// Why the run stopped early, if it did.
+    pub fn failure(&self) -> Option<&ControllerError> {
+        self.failed.as_ref()
+    }
+
+    fn place(&self, p: &Place) -> Result<Pose, ControllerError> {
+        let t = self
+            .targets
+            .get(&p.target)
+            .ok_or_else(|| ControllerError::Undefined(p.target.clone()))?;
+        Ok(Pose::new(t.trans + Vec3::from(p.offset), t.rot))
+    }
+
+    /// Runs until the next request, message or the end. Moves are planned on `robot`.
+    pub fn step(&mut self, robot: &mut Robot) -> Result<Action, ControllerError> {
+        if self.pending.is_some() {
+            return Err(ControllerError::UnexpectedReply(
+                "(reply still awaited)".into(),
+            ));
+        }
+        if let Some(key) = self.gets.first().cloned() {
+            self.gets.remove(0);
+            return Ok(self.send(
+                Pending::Get { key: key.clone() },
+                format!("GET {key}"),
+                robot,
+            ));
+        }
+        if self.failed.is_some() {
+            if self.finished {
+                return Ok(Action::Done(self.outcome.clone()));
+            }
+            self.finished = true;
+            return Ok(self.send(Pending::Abort, "ABORT".into(), robot));
+        }
+        while let Some(instr) = self.seq.instrs.get(self.pc).cloned() {
+            self.pc += 1;
+            match instr {
+                Instr::Say(text) => {
+                    return Ok(Action::Say {
+                        text,
+                        at: robot.now(),
+                    })
+                }
+                Instr::Request {
+                    line,
+                    expect,
+                    store,
+                } => {
+                    let l = line.clone();
+                    return Ok(self.send(
+                        Pending::Plain {
+                            line,
+                            expect,
+                            store,
+                        },
+                        l,
+                        robot,
+                    ));
+                }
+                Instr::Set { target, trans, rot } => self.set(&target, &trans, &rot)?,
+                Instr::MoveL { to, speed_mm_s } => {
+                    let p = self.place(&to)?;
+                    robot.move_l(p, speed_mm_s);
+                }
+                Instr::Circle {
+                    centre,
+                    normal,
+                    speed_mm_s,
+                    ..
+                } => {
+                    let c = self.place(&centre)?;
+                    robot.circle(c.trans, Vec3::from(normal), 1.0, false, speed_mm_s);
+                }
+                Instr::Wait { seconds } => {
+                    robot.wait(seconds);
+                }
+                Instr::Report(on) => {
+                    return Ok(Action::Report {
+                        on,
+                        at: robot.now(),
+                    })
+                }
+                Instr::Finish { apply } => {
+                    return Ok(self.send(Pending::Finish(apply), "FINISH".into(), robot));
+                }
+            }
+        }
+        if !self.finished {
+            self.finished = true;
+            return Ok(self.send(Pending::Bye, "BYE".into(), robot));
+        }
+        Ok(Action::Done(self.outcome.clone()))
+    }
+
+    fn send(&mut self, pending: Pending, line: String, robot: &Robot) -> Action {
+        self.pending = Some(pending);
+        Action::Send {
+            line,
+            at: robot.now(),
+        }
+    }
+
+    fn set(&mut self, target: &str, trans: &TransSrc, rot: &RotSrc) -> Result<(), ControllerError> {
+        let t = match trans {
+            TransSrc::Target(n) => self.targets.get(n).map(|p| p.trans),
+            TransSrc::Pos(v) => self.pos.get(v).copied(),
+        };
+        let r = match rot {
+            RotSrc::Target(n) => self.targets.get(n).map(|p| p.rot),
+            RotSrc::Orient(v) => self.orient.get(v).copied(),
+        };
+        let missing = |s: &dyn Fn() -> String| ControllerError::Undefined(s());
+        let t = t.ok_or_else(|| missing(&|| format!("{trans:?}")))?;
+        let r = r.ok_or_else(|| missing(&|| format!("{rot:?}")))?;
+        self.targets.insert(target.to_string(), Pose::new(t, r));
+        Ok(())
+    }
+
+    /// The reply to the outstanding request. A refused step aborts the run (the next
+    /// [`step`](Self::step) sends `ABORT`) and returns the error.
+    pub fn reply(&mut self, reply: &str) -> Result<(), ControllerError> {
+        let pending = self
+            .pending
+            .take()
+            .ok_or_else(|| ControllerError::UnexpectedReply(reply.to_string()))?;
+        match pending {
+            Pending::Plain {
+                line,
+                expect,
+                store,
+            } => {
+                if !expect.accepts(reply) {
+                    return self.fail(ControllerError::Refused {
+                        line,
+                        reply: reply.into(),
+                    });
+                }
+                if let Some(store) = store {
+                    let payload = reply.strip_prefix("OK ").unwrap_or("");
+                    let res = match &store {
+                        Store::Pos(v) => parse_pos(payload).map(|p| {
+                            self.pos.insert(v.clone(), p);
+                        }),
+                        Store::Orient(v) => parse_orient(payload).map(|r| {
+                            self.orient.insert(v.clone(), r);
+                        }),
+                    };
+                    if res.is_none() {
+                        let kind = if matches!(store, Store::Pos(_)) {
+                            "pos"
+                        } else {
+                            "orient"
+                        };
+                        return self.fail(ControllerError::BadLiteral {
+                            line,
+                            reply: reply.into(),
+                            kind,
+                        });
+                    }
+                }
+                Ok(())
+            }
+            Pending::Finish(apply) => {
+                self.outcome.finish_reply = reply.to_string();
+                if Expect::OkThen("DONE").accepts(reply) {
+                    self.outcome.applied = true;
+                    self.gets = apply.keys().iter().map(|(k, _)| k.to_string()).collect();
+                    self.gets.extend(extra_gets(&self.seq));
+                }
+                Ok(())
+            }
+            Pending::Get { key } => {
+                if let Some(v) = reply.strip_prefix("OK ") {
+                    self.outcome.results.insert(key, v.to_string());
+                }
+                Ok(())
+            }
+            Pending::Abort | Pending::Bye => Ok(()),
+        }
+    }
+
+    fn fail(&mut self, e: ControllerError) -> Result<(), ControllerError> {
+        self.failed = Some(e.clone());
+        Err(e)
+    }
+}
+
+/// Reads `[x,y,z]` as RAPID's `StrToVal` reads a `pos`.
+pub fn parse_pos(s: &str) -> Option<Vec3> {
+    let v = parse_list(s)?;
+    match v.as_slice() {
+        [x, y, z] => Some(Vec3::new(*x, *y, *z)),
+        _ => None,
+    }
+}
+
+/// Reads `[q1,q2,q3,q4]` as a normalised ABB quaternion.
+pub fn parse_orient(s: &str) -> Option<Rot> {
+    let v = parse_list(s)?;
+    match v.as_slice() {
+        [w, x, y, z] => rot_from_abb([*w, *x, *y, *z]).ok(),
+        _ => None,
+    }
+}
+
+fn parse_list(s: &str) -> Option<Vec<f64>> {
+    let inner = s.trim().strip_prefix('[')?.strip_suffix(']')?;
+    inner
+        .split(',')
+        .map(|t| t.trim().parse::<f64>().ok().filter(|v| v.is_finite()))
+        .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::sequence::{build, Procedure, SequenceNominal};
+    use crate::sim::robot::RobotParams;
+
+    fn robot() -> Robot {
+        let home = Pose::new(
+            Vec3::new(800.0, 0.0, 600.0),
+            rot_from_abb([0.0, 1.0, 0.0, 0.0]).expect("unit"),
+        );
+        Robot::new(home, RobotParams::default(), 1)
+    }
+
+    #[test]
+    fn literals_parse_like_strtoval() {
+        assert_eq!(parse_pos("[1,2.5,-3]"), Some(Vec3::new(1.0, 2.5, -3.0)));
+        assert_eq!(parse_pos("[1,2]"), None);
+        assert_eq!(parse_pos("[1,nan,2]"), None);
+        assert!(parse_orient("[1,0,0,0]").is_some());
+        assert!(parse_orient("[2,0,0,0]").is_none());
+    }
+
+    /// Drives the ushape-tool sequence with canned replies: loop 2 is centred on the
+    /// loop-1 reply, time only moves forward, and the run ends with FINISH, GETs, BYE.
+    #[test]
+    fn replies_fill_the_next_loop_centre() {
+        let seq = build(Procedure::UshapeTool, &SequenceNominal::default()).expect("builds");
+        let mut c = VirtualController::new(seq).expect("new");
+        let mut r = robot();
+        let mut sent = Vec::new();
+        let mut last_t = 0.0;
+        loop {
+            match c.step(&mut r).expect("step") {
+                Action::Send { line, at } => {
+                    assert!(at >= last_t);
+                    last_t = at;
+                    let reply = match line.as_str() {
+                        l if l.starts_with("START") => "OK RUN 1".to_string(),
+                        "END LOOP" => "OK [901,2,490]".to_string(),
+                        "END TIP" => "OK [900,0,490]".to_string(),
+                        "GET axis_rot" | "GET tframe_rot" => "OK [1,0,0,0]".to_string(),
+                        "FINISH" => "OK DONE 1".to_string(),
+                        "GET tframe_trans" | "GET crossing" => "OK [0,0,100]".to_string(),
+                        _ => "OK".to_string(),
+                    };
+                    c.reply(&reply).expect("accepted");
+                    sent.push(line);
+                }
+                Action::Done(outcome) => {
+                    assert!(outcome.applied);
+                    assert_eq!(
+                        outcome.results.get("tframe_trans").map(String::as_str),
+                        Some("[0,0,100]")
+                    );
+                    break;
+                }
+                _ => {}
+            }
+        }
+        assert_eq!(sent.last().map(String::as_str), Some("BYE"));
+        // Loop 2 runs around the loop-1 reply: the flange passed near x = 901 + 15.
+        let near = (0..2000)
+            .map(|i| r.commanded(i as f64 * 0.01).trans)
+            .any(|p| (p - Vec3::new(916.0, 2.0, 490.0)).norm() < 0.5);
+        assert!(near);
+    }
+
+    #[test]
+    fn an_err_reply_aborts_the_run() {
+        let seq = build(Procedure::UshapeTool, &SequenceNominal::default()).expect("builds");
+        let mut c = VirtualController::new(seq).expect("new");
+        let mut r = robot();
+        let Action::Say { .. } = c.step(&mut r).expect("say") else {
+            panic!("first is a message")
+        };
+        let Action::Send { line, .. } = c.step(&mut r).expect("start") else {
+            panic!("then START")
+        };
+        assert!(line.starts_with("START"));
+        assert!(c.reply("ERR 413 a procedure is already running").is_err());
+        let Action::Send { line, .. } = c.step(&mut r).expect("abort") else {
+            panic!("then ABORT")
+        };
+        assert_eq!(line, "ABORT");
+        c.reply("OK ABORTED 1").expect("ok");
+        assert!(matches!(c.step(&mut r), Ok(Action::Done(o)) if !o.applied));
+    }
+}
