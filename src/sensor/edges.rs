@@ -161,10 +161,8 @@ impl EdgeFilter {
             return out;
         };
         let beam = beam_id(idx);
-        let Some(state) = self.lines.get_mut(idx) else {
-            return out;
-        };
-        if let Some(previous) = state.last_stamp.filter(|&p| raw.stamp < p) {
+        let previous = self.lines.get(idx).and_then(|s| s.last_stamp);
+        if let Some(previous) = previous.filter(|&p| raw.stamp < p) {
             out.notes.push(FilterNote::OutOfOrder {
                 beam,
                 stamp: raw.stamp,
@@ -173,6 +171,12 @@ impl EdgeFilter {
             self.gap_pending = true;
             return out;
         }
+        // Edges settled before this one (on either beam) go first, in stamp order.
+        let settled = self.release_until(raw.stamp);
+        out.events.extend(settled.events);
+        let Some(state) = self.lines.get_mut(idx) else {
+            return out;
+        };
         let same_direction = state.last_kind == Some(raw.kind);
         state.last_kind = Some(raw.kind);
         state.last_stamp = Some(raw.stamp);
