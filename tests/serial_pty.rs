@@ -206,3 +206,33 @@ async fn a_missing_port_is_an_open_error_naming_it() {
     let e = open_port(&cfg).unwrap_err();
     assert!(e.to_string().contains("/nonexistent/ttyLASER"), "{e}");
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn probe_laser_polls_and_records_raw_bytes() {
+    let (master, _slave, path) = pty();
+    let cfg = config(&path, LaserMode::Polled);
+    let codec = cfg.codec().unwrap();
+    let replies = vec![codec.ack_frame(25), codec.nak_frame(6)];
+    tokio::spawn(answer_requests(master, codec, replies));
+    let dir = tempfile::tempdir().unwrap();
+    let raw_path = dir.path().join("raw.txt");
+    let args = cellcal::cli::probe::ProbeLaserArgs {
+        port: path,
+        baud: 115_200,
+        count: 2,
+        json: true,
+        raw: Some(raw_path.clone()),
+        timeout_ms: 500.0,
+    };
+    // The probe runs its own runtime: give it a plain thread.
+    let probe = std::thread::spawn(move || cellcal::cli::probe::run(&args));
+    let outcome = tokio::task::spawn_blocking(move || probe.join().unwrap())
+        .await
+        .unwrap();
+    outcome.unwrap();
+    let raw = std::fs::read_to_string(&raw_path).unwrap();
+    let tx_lines = raw.lines().filter(|l| l.starts_with("tx ")).count();
+    assert_eq!(tx_lines, 2, "{raw}");
+    assert!(raw.contains(" 02 06 00 19 03 1F"), "{raw}");
+    assert!(raw.contains(" 02 15 06 00 03 13"), "{raw}");
+}
