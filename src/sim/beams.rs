@@ -295,6 +295,7 @@ mod tests {
     use super::*;
     use crate::geometry::{rot_from_euler_zyx_deg, Rot};
     use crate::sim::robot::RobotParams;
+    use proptest::prelude::*;
 
     /// Beams crossing at `c` in the horizontal plane, ±45° to x, 120 mm long.
     fn utool(c: Vec3) -> UTool {
@@ -470,5 +471,24 @@ mod tests {
             radius: 6.0,
         };
         assert_eq!(u.blocked(&zero), [false, false]);
+    }
+
+    proptest! {
+        #[test]
+        fn clearance_never_panics_and_is_not_negative(
+            p in proptest::array::uniform12(-1000.0..1000.0f64),
+            r in 0.0..20.0f64,
+        ) {
+            let rod = RodB { root: Vec3::new(p[0], p[1], p[2]), tip: Vec3::new(p[3], p[4], p[5]), radius: r };
+            let beam = Beam { emitter: Vec3::new(p[6], p[7], p[8]), receiver: Vec3::new(p[9], p[10], p[11]) };
+            let c = rod.beam_clearance(&beam);
+            prop_assert!(c >= 0.0 && !c.is_nan());
+        }
+
+        #[test]
+        fn nan_geometry_never_blocks(x in proptest::num::f64::ANY) {
+            let rod = RodB { root: Vec3::new(x, f64::NAN, 0.0), tip: Vec3::new(0.0, 0.0, 10.0), radius: 6.0 };
+            prop_assert_eq!(utool(Vec3::zeros()).blocked(&rod), [false, false]);
+        }
     }
 }

@@ -253,7 +253,7 @@ pub struct LaserModel {
 impl LaserModel {
     /// A sensor mounted at `mount_true` on the flange.
     pub fn new(mount_true: LaserMount, params: LaserParams, seed: u64) -> Self {
-        let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x0c_d3_38_5);
+        let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x0cd3_3850);
         let linearity = Linearity::draw(&params, &mut rng);
         let (white_sigma, corr_sigma) = params.noise_split();
         let period = params.sampling_period_s.max(1e-6);
@@ -447,6 +447,7 @@ mod tests {
     use crate::geometry::{rot_from_euler_zyx_deg, Rot};
     use crate::sim::robot::RobotParams;
     use crate::sim::scene::{BevelledCylinder, Object, Plane};
+    use proptest::prelude::*;
 
     fn mount() -> LaserMount {
         LaserMount {
@@ -670,12 +671,118 @@ mod tests {
     }
 
     #[test]
+    fn blisk_scan_has_table_then_edge_then_stable_ring_then_unstable_tail() {
+        use crate::sim::scene::Blisk;
+        let blisk = Blisk {
+            frame: Pose::new(Vec3::new(850.0, 200.0, 250.0), Rot::identity()),
+            inner_radius: 40.0,
+            flat_width: 6.0,
+            slope_deg: 70.0,
+            slope_drop: 15.0,
+            outer_radius: 120.0,
+            thickness: 30.0,
+        };
+        let scene = plate(250.0).with(Object::Revolved(blisk.solid()));
+        let mut laser = LaserModel::new(mount(), LaserParams::default(), 12);
+        // Flange so that the flat ring (z = 280) reads 65 mm, as in Figure 39.
+        let at = |x: f64| Pose::new(Vec3::new(850.0 + x, 200.0, 280.0 + 60.0 + 65.0), down());
+        let mut read = |x: f64| laser.sample(0.0, &at(x), &scene);
+        assert!(
+            matches!(read(30.0), Reading::Valid(d) if (d - 95.0).abs() < 0.1),
+            "table ~95"
+        );
+        assert!(
+            matches!(read(43.0), Reading::Valid(d) if (d - 65.0).abs() < 0.1),
+            "ring ~65"
+        );
+        let tail: Vec<Reading> = (0..100).map(|k| read(48.0 + 0.04 * k as f64)).collect();
+        let lost = tail.iter().filter(|r| r.distance().is_none()).count();
+        let vals: Vec<f64> = tail.iter().filter_map(|r| r.distance()).collect();
+        let (_, sigma) = stats(&vals);
+        assert!(
+            lost > 20 && sigma > 0.1,
+            "unstable tail: {lost} lost, σ {sigma}"
+        );
+    }
+
+    #[test]
+    fn tilted_calibrator_side_gives_noise_as_in_figure_29() {
+        // Tilted 25° about +y: the −x side faces up by 25°, so a vertical beam meets it at
+        // 65° incidence (beyond the detecting angle) while the −x bevel is at 20°.
+        let cyl = BevelledCylinder {
+            frame: Pose::new(
+                Vec3::new(800.0, 0.0, 250.0),
+                Rot::from_scaled_axis(Vec3::y() * 25f64.to_radians()),
+            ),
+            inner_radius: 20.0,
+            bevel_width: 5.0,
+            height: 60.0,
+        };
+        let scene = Scene::new().with(Object::Revolved(cyl.solid()));
+        let mut laser = LaserModel::new(mount(), LaserParams::default(), 13);
+        let local = |x: f64, z: f64| cyl.frame.transform_point(&Vec3::new(x, 0.0, z));
+        let above = |p: Vec3| Pose::new(p + Vec3::z() * (60.0 + 85.0), down());
+        let bevel: Vec<f64> = (0..100)
+            .filter_map(|_| {
+                laser
+                    .sample(0.0, &above(local(-22.5, 57.5)), &scene)
+                    .distance()
+            })
+            .collect();
+        assert_eq!(bevel.len(), 100, "bevel at 20° reads");
+        assert!(stats(&bevel).1 < 0.03);
+        let side: Vec<Reading> = (0..300)
+            .map(|_| laser.sample(0.0, &above(local(-25.0, 27.0)), &scene))
+            .collect();
+        let lost = side.iter().filter(|r| r.distance().is_none()).count();
+        let vals: Vec<f64> = side.iter().filter_map(|r| r.distance()).collect();
+        assert!(
+            lost > 30 && vals.len() > 10,
+            "lost {lost}, read {}",
+            vals.len()
+        );
+        assert!(stats(&vals).1 > 0.1, "side readings are noisy");
+    }
+
+    #[test]
     fn linearity_within_spec() {
         let p = LaserParams::default();
         let laser = LaserModel::new(mount(), p, 10);
         let peak = (0..=100)
             .map(|i| laser.linearity().error_mm(65.0 + 0.4 * i as f64).abs())
             .fold(0.0, f64::max);
-        assert!(peak <= 0.04 + 1e-12 && peak >= 0.02 - 1e-3, "{peak}");
+        assert!((0.02 - 1e-3..=0.04 + 1e-12).contains(&peak), "{peak}");
+    }
+
+    proptest! {
+        #[test]
+        fn sample_never_panics_on_finite_poses(
+            t in proptest::array::uniform3(-2000.0..2000.0f64),
+            e in proptest::array::uniform3(-180.0..180.0f64),
+            time in -10.0..10.0f64,
+        ) {
+            let cyl = BevelledCylinder {
+                frame: Pose::new(Vec3::new(800.0, 0.0, 250.0), Rot::identity()),
+                inner_radius: 20.0,
+                bevel_width: 5.0,
+                height: 60.0,
+            };
+            let scene = plate(250.0).with(Object::Revolved(cyl.solid()));
+            let mut laser = LaserModel::new(mount(), LaserParams::default(), 1);
+            let f = Pose::new(Vec3::from(t), rot_from_euler_zyx_deg(e[0], e[1], e[2]));
+            if let Reading::Valid(d) = laser.sample(time, &f, &scene) {
+                prop_assert!(laser.params().in_range(d));
+            }
+            let _ = laser.output_with(time, &|_| f, &scene);
+        }
+
+        #[test]
+        fn nan_time_or_pose_is_no_reading(x in proptest::num::f64::ANY) {
+            let scene = plate(250.0);
+            let mut laser = LaserModel::new(mount(), LaserParams::default(), 1);
+            let f = Pose::new(Vec3::new(x, f64::NAN, 400.0), down());
+            prop_assert!(laser.sample(0.0, &f, &scene).distance().is_none());
+            prop_assert_eq!(laser.output_with(f64::NAN, &|_| flange_for(85.0), &scene), Reading::NoTarget);
+        }
     }
 }

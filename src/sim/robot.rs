@@ -529,7 +529,7 @@ impl Robot {
     /// The segment whose interval holds `t` (the first with `t1 > t`), if `t` is within
     /// the plan.
     fn segment_at(&self, t: f64) -> Option<&Segment> {
-        if !(t >= 0.0) {
+        if t.is_nan() || t < 0.0 {
             return self.segments.first();
         }
         let i = self.segments.partition_point(|s| s.t1 <= t);
@@ -537,7 +537,7 @@ impl Robot {
     }
 
     fn error_at(&self, t: f64) -> TargetError {
-        if !(t >= 0.0) {
+        if t.is_nan() || t < 0.0 {
             return self.initial_error;
         }
         let i = self.segments.partition_point(|s| s.t1 <= t);
@@ -562,7 +562,7 @@ impl Robot {
     /// Damped vibration after the most recent stop at or before `t`.
     fn vibration_at(&self, t: f64) -> Vec3 {
         let p = &self.params;
-        if p.settle_amplitude_mm == 0.0 || p.settle_s <= 0.0 || !(t >= 0.0) {
+        if p.settle_amplitude_mm == 0.0 || p.settle_s <= 0.0 || t.is_nan() || t < 0.0 {
             return Vec3::zeros();
         }
         let ended = self.segments.partition_point(|s| s.t1 <= t);
