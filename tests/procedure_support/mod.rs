@@ -1,0 +1,163 @@
+//! A small synthetic cell for the procedure tests: a daemon clock, a controller that
+//! streams flange poses at 250 Hz (its clock 5 s ahead, 7 ms link delay), and hooks that
+//! let each test feed laser readings and beam edges computed from known geometry.
+#![allow(dead_code)]
+
+use cellcal::geometry::{Pose, Rot, Vec3};
+use cellcal::procedure::config::ProcedureConfig;
+use cellcal::procedure::engine::{Effect, Engine, Response};
+use cellcal::record::CalibrationRecord;
+use cellcal::sensor::{BeamState, EdgeEvent, LaserReading, Reading};
+use cellcal::time::{Nanos, MS};
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use rand_distr::{Distribution, Normal};
+
+/// Controller clock minus daemon clock, ms.
+pub const CTRL_OFFSET_MS: f64 = 5_000.0;
+/// One-way link delay, ms.
+pub const LINK_MS: i64 = 7;
+
+pub struct Cell {
+    pub engine: Engine,
+    pub now: Nanos,
+    pub rng: ChaCha8Rng,
+    pub edge_seq: u64,
+    pub saved: Vec<CalibrationRecord>,
+    pub laser_sigma: f64,
+}
+
+impl Cell {
+    pub fn new(config: ProcedureConfig, seed: u64) -> Self {
+        let mut c = Self {
+            engine: Engine::new(config, vec![]),
+            now: 1_000 * MS,
+            rng: ChaCha8Rng::seed_from_u64(seed),
+            edge_seq: 0,
+            saved: vec![],
+            laser_sigma: 0.01,
+        };
+        assert!(c.send("HELLO 1").starts_with("OK HELLO 1 cellcal"));
+        c
+    }
+
+    /// Sends one request; every reply must fit a RAPID string.
+    pub fn send(&mut self, line: &str) -> String {
+        let Response { reply, effects } = self.engine.handle_line(self.now, line);
+        assert!(reply.len() <= 79, "reply too long: {reply}");
+        assert!(
+            reply.starts_with("OK") || reply.starts_with("ERR "),
+            "{reply}"
+        );
+        for e in effects {
+            let Effect::Save(r) = e;
+            self.saved.push(*r);
+        }
+        reply
+    }
+
+    /// Sends and expects `OK`, returning the body.
+    pub fn ok(&mut self, line: &str) -> String {
+        let r = self.send(line);
+        assert!(r.starts_with("OK"), "{line} -> {r}");
+        r.trim_start_matches("OK").trim().to_string()
+    }
+
+    pub fn wait_ms(&mut self, ms: i64) {
+        self.now += ms * MS;
+    }
+
+    fn pose_line(&self, t: Nanos, p: &Pose) -> String {
+        let q = p.quat_abb();
+        let ctrl = (t as f64 / MS as f64 + CTRL_OFFSET_MS) % 10_000_000.0;
+        format!(
+            "P {ctrl:.0} {:.3} {:.3} {:.3} {:.6} {:.6} {:.6} {:.6}",
+            p.trans.x, p.trans.y, p.trans.z, q[0], q[1], q[2], q[3]
+        )
+    }
+
+    /// Runs a motion of `dur_ms` (1 ms ticks): `path(u)` for u in 0..=1 gives the flange
+    /// pose; `sensor(t, pose, cell)` may feed sensor events. P samples every 4 ms arrive
+    /// 7 ms after they were taken.
+    pub fn motion(
+        &mut self,
+        dur_ms: i64,
+        path: impl Fn(f64) -> Pose,
+        mut sensor: impl FnMut(Nanos, &Pose, &mut Cell),
+    ) {
+        let t0 = self.now;
+        for k in 0..=dur_ms {
+            let t = t0 + k * MS;
+            let pose = path(k as f64 / dur_ms as f64);
+            sensor(t, &pose, self);
+            if k % 4 == 0 || k == dur_ms {
+                self.now = t + LINK_MS * MS;
+                let line = self.pose_line(t, &pose);
+                let r = self.send(&line);
+                assert_eq!(r, "OK", "{line}");
+            }
+        }
+        // Trailing samples so every event has a pose after it.
+        for k in 1..=5 {
+            let t = t0 + (dur_ms + 4 * k) * MS;
+            self.now = t + LINK_MS * MS;
+            let line = self.pose_line(t, &path(1.0));
+            self.send(&line);
+        }
+    }
+
+    pub fn laser(&mut self, t: Nanos, distance: Option<f64>) {
+        let value = match distance {
+            Some(d) => {
+                let n = Normal::new(0.0, self.laser_sigma).expect("sigma");
+                Reading::Valid(d + n.sample(&mut self.rng))
+            }
+            None => Reading::NoTarget,
+        };
+        self.engine.on_laser(LaserReading { stamp: t, value });
+    }
+
+    pub fn edge(&mut self, t: Nanos, beam: u8, blocked: bool) {
+        self.edge_seq += 1;
+        self.engine.on_edge(EdgeEvent {
+            beam,
+            state: if blocked {
+                BeamState::Blocked
+            } else {
+                BeamState::Clear
+            },
+            stamp: t,
+            seq: self.edge_seq,
+        });
+    }
+}
+
+/// Reads `[x,y,z]`.
+pub fn pos(text: &str) -> Vec3 {
+    cellcal::rapid::literal::parse_pos(text).expect("pos literal")
+}
+
+/// Reads `[q1,q2,q3,q4]`.
+pub fn orient(text: &str) -> Rot {
+    cellcal::rapid::literal::parse_orient(text).expect("orient literal")
+}
+
+/// The laser truth: sensor origin and unit direction in E.
+#[derive(Clone, Copy, Debug)]
+pub struct Beam {
+    pub origin: Vec3,
+    pub dir: Vec3,
+}
+
+impl Beam {
+    pub fn truth() -> Self {
+        Self {
+            origin: Vec3::new(20.0, -10.0, 60.0),
+            dir: Vec3::new(0.05, -0.03, 1.0).normalize(),
+        }
+    }
+    /// The tool point at reading `standoff`.
+    pub fn point(&self, standoff: f64) -> Vec3 {
+        self.origin + self.dir * standoff
+    }
+}
