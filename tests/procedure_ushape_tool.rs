@@ -1,0 +1,329 @@
+//! The ushape-tool procedure (4.4.1) from synthetic beam edges: two beams crossing at a
+//! known point, a rod of known radius with a known tip on the flange; plus the session
+//! cases (timeout, abort, disconnect, NaN, lost edges, an outlier tip).
+
+mod procedure_support;
+
+use cellcal::geometry::{rot_from_euler_zyx_deg, Pose, Rot, Vec3};
+use cellcal::procedure::config::ProcedureConfig;
+use cellcal::time::{Nanos, MS};
+use procedure_support::{pos, Cell};
+
+const RADIUS: f64 = 4.0;
+const HYST: f64 = 0.05;
+
+fn crossing() -> Vec3 {
+    Vec3::new(600.0, -200.0, 500.0)
+}
+fn beam_dirs() -> [Vec3; 2] {
+    [
+        Vec3::new(1.0, 1.0, 0.0).normalize(),
+        Vec3::new(1.0, -1.0, 0.0).normalize(),
+    ]
+}
+fn axis_e() -> Vec3 {
+    Vec3::new(0.02, -0.01, 1.0).normalize()
+}
+fn tcp_e() -> Vec3 {
+    axis_e() * 120.0
+}
+fn loop_rot() -> Rot {
+    Rot::rotation_between(&axis_e(), &-Vec3::z()).expect("rotation")
+}
+
+/// Where the rod axis meets the beam plane (vertical rod during loops).
+fn axis_in_plane(p: &Pose) -> Vec3 {
+    let a = p.transform_point(&Vec3::zeros());
+    let u = p.transform_vector(&axis_e());
+    let t = (crossing().z - a.z) / u.z;
+    a + u * t
+}
+
+/// Beam edges from the rod's distance to each beam, with hysteresis.
+struct Beams {
+    blocked: [bool; 2],
+    last: [f64; 2],
+    last_t: Nanos,
+}
+
+impl Beams {
+    fn new() -> Self {
+        Self {
+            blocked: [false; 2],
+            last: [f64::NAN; 2],
+            last_t: 0,
+        }
+    }
+    fn step(&mut self, t: Nanos, p: &Pose, cell: &mut Cell) {
+        let q = axis_in_plane(p) - crossing();
+        for (b, dir) in beam_dirs().iter().enumerate() {
+            let d = (q - dir * q.dot(dir)).norm();
+            let (threshold, now_blocked) = if self.blocked[b] {
+                (RADIUS + HYST / 2.0, d < RADIUS + HYST / 2.0)
+            } else {
+                (RADIUS - HYST / 2.0, d < RADIUS - HYST / 2.0)
+            };
+            if now_blocked != self.blocked[b] && self.last[b].is_finite() {
+                let f = (threshold - self.last[b]) / (d - self.last[b]);
+                let te = self.last_t + ((t - self.last_t) as f64 * f) as Nanos;
+                cell.edge(te, b as u8 + 1, now_blocked);
+                self.blocked[b] = now_blocked;
+            }
+            self.last[b] = d;
+        }
+        self.last_t = t;
+    }
+}
+
+/// A horizontal 12 mm loop at 100 mm/s around flange centre `fc`.
+fn run_loop(cell: &mut Cell, n: usize, fc: Vec3) -> Vec3 {
+    cell.ok(&format!("BEGIN LOOP {n}"));
+    let rot = loop_rot();
+    let path = move |u: f64| {
+        let a = u * std::f64::consts::TAU;
+        Pose::new(fc + Vec3::new(a.cos(), a.sin(), 0.0) * 12.0, rot)
+    };
+    let mut beams = Beams::new();
+    cell.motion(754, path, |t, p, c| beams.step(t, p, c));
+    cell.wait_ms(10);
+    pos(&cell.ok("END LOOP"))
+}
+
+fn tip_rot(k: usize) -> Rot {
+    let tilt = match k {
+        0 => rot_from_euler_zyx_deg(0.0, 0.0, 10.0),
+        1 => rot_from_euler_zyx_deg(0.0, 10.0, 0.0),
+        2 => rot_from_euler_zyx_deg(0.0, -8.0, 6.0),
+        3 => rot_from_euler_zyx_deg(0.0, 6.0, -9.0),
+        _ => rot_from_euler_zyx_deg(0.0, -9.0, -5.0),
+    };
+    tilt * loop_rot()
+}
+
+/// Lift along the axis from 10 mm below the crossing; both beams clear when the tip
+/// centre is r·tan(tilt) above it (the rim's lowest point leaves the beam plane).
+fn run_tip(cell: &mut Cell, k: usize, bump: Vec3) -> Vec3 {
+    let rot = tip_rot(k);
+    let u_b = rot * axis_e();
+    let tilt = (-u_b).dot(&Vec3::z()).acos();
+    let clear_at = RADIUS * tilt.tan();
+    let start_tip = crossing() + u_b * 10.0;
+    cell.ok(&format!("BEGIN TIP {}", k + 1));
+    let path = move |s: f64| {
+        let tip = start_tip - u_b * (20.0 * s);
+        Pose::new(tip - rot * tcp_e() + bump, rot)
+    };
+    let mut cleared = false;
+    // (stamp, path parameter) of the previous 1 ms tick.
+    let mut last: Option<(Nanos, f64)> = None;
+    cell.motion(1000, path, |t, _, c| {
+        if let Some((t0, u0)) = last {
+            let u1 = u0 + 0.001;
+            let along0 = 20.0 * u0 - 10.0;
+            let along1 = 20.0 * u1 - 10.0;
+            if !cleared && along0 < clear_at && along1 >= clear_at {
+                let f = (clear_at - along0) / (along1 - along0);
+                let te = t0 + (MS as f64 * f) as Nanos;
+                c.edge(te - 1_000, 1, false);
+                c.edge(te, 2, false);
+                cleared = true;
+            }
+            last = Some((t, u1));
+        } else {
+            last = Some((t, 0.0));
+        }
+    });
+    cell.wait_ms(10);
+    pos(&cell.ok("END TIP"))
+}
+
+fn axis_loops(cell: &mut Cell) {
+    cell.ok("START ushape-tool utool1");
+    cell.ok(&format!("NOM RADIUS {RADIUS}"));
+    let rot = loop_rot();
+    let guess = crossing() - rot * (axis_e() * 90.0) + Vec3::new(3.0, -2.0, 0.0);
+    let f1 = run_loop(cell, 1, guess);
+    let f2 = run_loop(cell, 2, f1);
+    let f3 = run_loop(cell, 3, f2 + Vec3::new(0.0, 0.0, 20.0));
+    // Truth: the flange position with the axis through the crossing.
+    let truth = |f: Vec3| {
+        let p = Pose::new(f, rot);
+        (axis_in_plane(&p) - crossing()).norm()
+    };
+    assert!(truth(f1) < 0.05, "loop 1 off by {}", truth(f1));
+    assert!(truth(f2) < 0.05 && truth(f3) < 0.05);
+    let axis = procedure_support::orient(&cell.ok("GET axis_rot")) * Vec3::z();
+    let ang = cellcal::geometry::angle_between_vectors_deg(&axis, &axis_e());
+    assert!(ang < 0.3, "axis off by {ang} deg");
+}
+
+#[test]
+fn ushape_tool_round_trip() {
+    let mut cell = Cell::new(ProcedureConfig::default(), 21);
+    axis_loops(&mut cell);
+    for k in 0..5 {
+        run_tip(&mut cell, k, Vec3::zeros());
+    }
+    let r = cell.send("FINISH");
+    assert!(r.starts_with("OK DONE"), "{r}");
+    let tcp = pos(&cell.ok("GET tframe_trans"));
+    let x = pos(&cell.ok("GET crossing"));
+    assert!((tcp - tcp_e()).norm() < 0.1, "tcp {tcp} truth {}", tcp_e());
+    assert!((x - crossing()).norm() < 0.1, "crossing {x}");
+    assert!(cell.ok("GET quality").starts_with("mean="));
+    assert_eq!(cell.saved.len(), 1);
+    assert!(cell.saved[0].literals.contains_key("crossing"));
+}
+
+#[test]
+fn an_outlier_tip_never_gives_an_ok_result() {
+    let mut cell = Cell::new(ProcedureConfig::default(), 22);
+    axis_loops(&mut cell);
+    for k in 0..4 {
+        let bump = if k == 2 {
+            Vec3::new(1.5, -1.0, 0.5)
+        } else {
+            Vec3::zeros()
+        };
+        run_tip(&mut cell, k, bump);
+    }
+    let r = cell.send("FINISH");
+    assert!(r.starts_with("ERR 423") || r.starts_with("ERR 422"), "{r}");
+    assert!(cell.saved.is_empty());
+}
+
+#[test]
+fn a_lost_edge_marks_the_loop_invalid() {
+    let mut cell = Cell::new(ProcedureConfig::default(), 23);
+    cell.ok("START ushape-tool utool2");
+    cell.ok("NOM RADIUS 4");
+    cell.ok("BEGIN LOOP 1");
+    let rot = loop_rot();
+    let fc = crossing() - rot * (axis_e() * 90.0);
+    let path = move |u: f64| {
+        let a = u * std::f64::consts::TAU;
+        Pose::new(fc + Vec3::new(a.cos(), a.sin(), 0.0) * 12.0, rot)
+    };
+    let mut beams = Beams::new();
+    let mut k = 0;
+    cell.motion(754, path, |t, p, c| {
+        k += 1;
+        if k == 300 {
+            c.edge_seq += 1; // one event lost in the kernel FIFO
+        }
+        beams.step(t, p, c)
+    });
+    let r = cell.send("END LOOP");
+    assert!(r.starts_with("ERR 431"), "{r}");
+    // The loop may be redone.
+    cell.ok("BEGIN LOOP 1");
+}
+
+#[test]
+fn tip_before_the_axis_is_out_of_order() {
+    let mut cell = Cell::new(ProcedureConfig::default(), 24);
+    cell.ok("START ushape-tool utool3");
+    assert!(
+        cell.send("BEGIN LOOP 1").starts_with("ERR 409"),
+        "radius first"
+    );
+    cell.ok("NOM RADIUS 4");
+    assert!(cell.send("BEGIN TIP 1").starts_with("ERR 409"));
+    assert!(cell.send("GET axis_rot").starts_with("ERR 409"));
+    assert!(cell.send("BEGIN LOOP 2").starts_with("ERR 409"));
+    assert!(cell.send("END LOOP").starts_with("ERR 409"));
+}
+
+#[test]
+fn a_step_timeout_aborts_the_run_with_430() {
+    let mut cell = Cell::new(ProcedureConfig::default(), 25);
+    cell.ok("START ushape-tool utool4");
+    cell.ok("NOM RADIUS 4");
+    cell.ok("BEGIN LOOP 1");
+    cell.wait_ms(31_000);
+    assert!(cell.engine.on_tick(cell.now).is_empty());
+    assert_eq!(cell.send("PING"), "OK PONG");
+    let r = cell.send("END LOOP");
+    assert!(r.starts_with("ERR 430 step LOOP timed out"), "{r}");
+    assert_eq!(cell.ok("STATUS"), "IDLE");
+    assert!(cell.saved.is_empty());
+}
+
+#[test]
+fn the_timeout_also_fires_on_the_next_request_without_a_tick() {
+    let mut cell = Cell::new(ProcedureConfig::default(), 26);
+    cell.ok("START laser-tool l5");
+    cell.wait_ms(30_001);
+    assert!(cell.send("BEGIN STATION 1").starts_with("ERR 430"));
+    cell.ok("START laser-tool l5");
+}
+
+#[test]
+fn abort_and_disconnect_discard_the_run() {
+    let mut cell = Cell::new(ProcedureConfig::default(), 27);
+    assert!(cell.send("ABORT").starts_with("ERR 412"));
+    cell.ok("START ushape-tool utool5");
+    assert_eq!(cell.ok("ABORT"), "ABORTED 1");
+    assert!(cell.send("GET tframe_trans").starts_with("ERR 414"));
+    cell.ok("START ushape-tool utool5");
+    cell.engine.on_disconnect(cell.now);
+    assert_eq!(cell.ok("STATUS"), "IDLE");
+    assert!(cell.saved.is_empty());
+}
+
+#[test]
+fn bad_lines_get_their_error_and_the_session_goes_on() {
+    let mut engine = cellcal::procedure::engine::Engine::new(ProcedureConfig::default(), vec![]);
+    let r = engine.handle_line(0, "PING").reply;
+    assert!(r.starts_with("ERR 410"), "{r}");
+    assert!(engine
+        .handle_line(0, "HELLO 2")
+        .reply
+        .starts_with("ERR 411"));
+    assert!(engine
+        .handle_line(0, "HELLO 1")
+        .reply
+        .starts_with("OK HELLO 1"));
+    for (line, code) in [
+        ("P 1 NaN 0 0 1 0 0 0", "ERR 405"),
+        ("P 1 0 0 0 1 0 0 inf", "ERR 405"),
+        ("P 1 0 0 0 0 0 0 0", "ERR 406"),
+        ("JUMP", "ERR 403"),
+        ("P 1 2", "ERR 404"),
+        ("CALC CIRCLE", "ERR 422"),
+        ("CALC TCP", "ERR 422"),
+    ] {
+        let r = engine.handle_line(0, line).reply;
+        assert!(r.starts_with(code), "{line} -> {r}");
+    }
+    assert_eq!(engine.handle_line(0, "PING").reply, "OK PONG");
+    assert_eq!(
+        engine.handle_line(0, "CALC RECOVERY 60 5").reply,
+        "OK 2.5000"
+    );
+    assert_eq!(
+        engine.handle_line(0, "CALC ORIENT 0 0 1").reply,
+        "OK [1.000000,0.000000,0.000000,0.000000]"
+    );
+}
+
+#[test]
+fn calculator_tcp_answers_table5() {
+    let mut engine = cellcal::procedure::engine::Engine::new(ProcedureConfig::default(), vec![]);
+    engine.handle_line(0, "HELLO 1");
+    for p in cellcal::solve::fourpoint::table5_poses() {
+        let q = p.quat_abb();
+        let line = format!(
+            "PS {:.6} {:.6} {:.6} {:.6} {:.6} {:.6} {:.6}",
+            p.trans.x, p.trans.y, p.trans.z, q[0], q[1], q[2], q[3]
+        );
+        assert!(engine.handle_line(0, &line).reply.starts_with("OK"));
+    }
+    let r = engine.handle_line(0, "CALC TCP").reply;
+    let tcp = pos(r.trim_start_matches("OK "));
+    assert!((tcp - Vec3::new(10.0, -20.0, 40.0)).norm() < 0.01, "{r}");
+    assert!(engine
+        .handle_line(0, "GET quality")
+        .reply
+        .starts_with("OK mean="));
+}
