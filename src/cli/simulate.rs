@@ -1,13 +1,115 @@
-//! `cellcal simulate`: the virtual cell.
+//! `cellcal simulate [--procedure NAME|all] [--seed N] [--speed MM_PER_S] [--json]
+//! [--realtime] [--no-latency-compensation]`: the virtual cell (see
+//! [`crate::sim::cell`]). Needs no config, no hardware and no network beyond loopback.
 
 use super::CliError;
+use crate::sequence::Procedure;
+use crate::sim::cell::{self, CellOptions, ProcedureReport};
 
-/// Arguments (stub).
-#[derive(Debug, clap::Args)]
-pub struct SimulateArgs {}
+/// Arguments of `cellcal simulate`.
+#[derive(Debug, Clone, clap::Args)]
+pub struct SimulateArgs {
+    /// laser-tool, three-plane, blisk, ushape-tool, ushape-object or all. A procedure that
+    /// needs a measurement tool runs its prerequisite first.
+    #[arg(long, default_value = "all")]
+    pub procedure: String,
+    /// Seed of the cell (placements, mounts, noise).
+    #[arg(long, default_value_t = cell::DEFAULT_SEED)]
+    pub seed: u64,
+    /// U-tool loop speed, mm/s (the report: 300–500).
+    #[arg(long)]
+    pub speed: Option<f64>,
+    /// Print one JSON object instead of the log and table.
+    #[arg(long)]
+    pub json: bool,
+    /// Run against the wall clock (sleep until each event's time).
+    #[arg(long)]
+    pub realtime: bool,
+    /// Do not tell the daemon the sensor latencies and the link delay.
+    #[arg(long)]
+    pub no_latency_compensation: bool,
+}
 
-/// Runs the command (stub).
+/// The procedures a `--procedure` value names.
+pub fn procedures(name: &str) -> Result<Vec<Procedure>, CliError> {
+    if name == "all" {
+        return Ok(Procedure::ALL.to_vec());
+    }
+    Procedure::parse(name)
+        .map(|p| vec![p])
+        .map_err(|e| CliError::Usage(e.to_string()))
+}
+
+/// Runs the cell and returns the reports (for the CLI and the integration tests).
+pub fn simulate(
+    args: &SimulateArgs,
+    out: &mut (dyn FnMut(String) + Send),
+) -> Result<Vec<ProcedureReport>, CliError> {
+    let procs = procedures(&args.procedure)?;
+    if let Some(v) = args.speed {
+        if !(v.is_finite() && v > 0.0 && v <= 2000.0) {
+            return Err(CliError::Usage(format!(
+                "--speed must be within (0, 2000] mm/s, got {v}"
+            )));
+        }
+    }
+    let opts = CellOptions {
+        seed: args.seed,
+        loop_speed_mm_s: args.speed,
+        realtime: args.realtime,
+        latency_compensation: !args.no_latency_compensation,
+    };
+    let rt = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .enable_all()
+        .build()
+        .map_err(|e| CliError::Runtime(format!("tokio runtime: {e}")))?;
+    rt.block_on(cell::run(&procs, &opts, out))
+        .map_err(|e| CliError::Runtime(e.to_string()))
+}
+
+fn fmt_opt(v: Option<f64>, dec: usize) -> String {
+    v.map_or_else(|| "-".to_string(), |x| format!("{x:.dec$}"))
+}
+
+/// The table printed after the log.
+pub fn table(reports: &[ProcedureReport]) -> String {
+    let mut s = String::from(
+        "procedure        ok    position error mm  angle error deg  duration s  FINISH\n",
+    );
+    for r in reports {
+        s.push_str(&format!(
+            "{:<16} {:<5} {:>17}  {:>15}  {:>10.2}  {}\n",
+            r.name,
+            if r.ok { "yes" } else { "NO" },
+            fmt_opt(r.position_error_mm, 4),
+            fmt_opt(r.angle_error_deg, 4),
+            r.duration_s,
+            r.reply
+        ));
+    }
+    s
+}
+
+/// Runs the command.
 pub fn run(args: &SimulateArgs) -> Result<(), CliError> {
-    let _ = args;
-    Err(CliError::Runtime("not implemented yet".into()))
+    let json = args.json;
+    let mut print = |line: String| {
+        if !json {
+            println!("{line}");
+        }
+    };
+    let reports = simulate(args, &mut print)?;
+    if json {
+        let v = serde_json::json!({ "seed": args.seed, "procedures": reports });
+        println!("{v}");
+    } else {
+        println!();
+        print!("{}", table(&reports));
+    }
+    if reports.iter().all(|r| r.ok) {
+        Ok(())
+    } else {
+        Err(CliError::Data("a procedure did not succeed".into()))
+    }
 }

@@ -18,8 +18,8 @@ mod ushape;
 
 pub use ir::{Apply, Expect, Instr, Place, RotSrc, Sequence, Store, TargetDef, TransSrc};
 pub use nominal::{
-    BliskNominal, BoxNominal, CylinderNominal, DrillNominal, FacePoint, LaserNominal,
-    MotionNominal, PoseNominal, RodNominal, SequenceNominal, UToolNominal,
+    box_points, box_points_from, BliskNominal, BoxNominal, CylinderNominal, DrillNominal,
+    FacePoint, LaserNominal, MotionNominal, PoseNominal, RodNominal, SequenceNominal, UToolNominal,
 };
 
 use crate::geometry::{abb_from_rot, rot_from_abb, GeometryError, Pose, Rot, Vec3};

@@ -121,7 +121,8 @@ pub struct MotionNominal {
     pub loop_speed_mm_s: f64,
     /// Radius of a U-tool loop, mm.
     pub loop_radius_mm: f64,
-    /// Height of the beam plane above the rod's tip during a loop, mm.
+    /// Height of the beam plane above the rod's tip during loop 1, mm (the lifted loop
+    /// runs `lift_mm` lower on the rod, so this must exceed `lift_mm`).
     pub loop_height_mm: f64,
     /// The lift between the two axis loops (4.4.1.2: 20 mm), mm.
     pub lift_mm: f64,
@@ -170,7 +171,7 @@ impl Default for MotionNominal {
             scan_half_length_mm: 6.0,
             loop_speed_mm_s: 400.0,
             loop_radius_mm: 15.0,
-            loop_height_mm: 10.0,
+            loop_height_mm: 30.0,
             lift_mm: 20.0,
             tip_speed_mm_s: 20.0,
             tip_tilt_deg: 12.0,
@@ -272,6 +273,22 @@ pub fn box_points(origin: [f64; 3], dims: [f64; 3]) -> Vec<FacePoint> {
         });
     }
     out
+}
+
+/// Face points from `(face number, outward normal, three points)` triples (all in B).
+pub fn box_points_from(
+    faces: &[(u8, crate::geometry::Vec3, [crate::geometry::Vec3; 3])],
+) -> Vec<FacePoint> {
+    faces
+        .iter()
+        .flat_map(|(face, n, pts)| {
+            pts.iter().map(move |p| FacePoint {
+                face: *face,
+                point: [p.x, p.y, p.z],
+                normal: [n.x, n.y, n.z],
+            })
+        })
+        .collect()
 }
 
 #[cfg(test)]

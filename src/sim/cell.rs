@@ -1,13 +1,779 @@
-//! The virtual cell's orchestration: the real daemon, the virtual controller, the
-//! simulated sensors behind a pseudo-terminal and the edge pipeline, run as a
-//! discrete-event loop in virtual time.
+//! The virtual cell's orchestration: the real daemon on its real TCP listener
+//! (127.0.0.1, port 0) with a [`VirtualClock`], the virtual controller playing the RAPID
+//! side over that socket, a simulated OPTEX writing frames into a real pseudo-terminal
+//! that the daemon's serial adapter reads, and simulated beam edges through
+//! [`ChannelEdgeSource`] → [`spawn_edge_pipeline`].
+//!
+//! It runs as a discrete-event loop: the next event (a pose report, a laser frame, a beam
+//! edge, a request) → `clock.advance_to(arrival)` → deliver it → wait until the daemon
+//! has consumed it (the reply for lines; the [`Metrics`] counters for readings and
+//! edges) → the next. So robot time runs faster than the wall clock while every byte
+//! still crosses the socket and the pty. With `realtime` it sleeps until each event's
+//! time instead.
+//!
+//! The truth stays here: the daemon only sees the bytes a real cell would send, and the
+//! truth is used once per procedure, to score its result.
 
-use crate::sequence::SequenceNominal;
+use crate::config::Config;
+use crate::geometry::{angle_between_vectors_deg, Pose, Vec3};
+use crate::sensor::edges::{EdgeKind, RawEdge};
+use crate::sensor::optex::OptexCodec;
+use crate::sensor::Reading;
+use crate::sequence::{
+    self, box_points_from, BliskNominal, BoxNominal, CylinderNominal, DrillNominal, LaserNominal,
+    MotionNominal, PoseNominal, Procedure, RodNominal, SequenceNominal, UToolNominal,
+};
+use crate::shell::clock::{monotonic_now, Clock, VirtualClock};
+use crate::shell::daemon::{Daemon, DaemonIo, Metrics};
+use crate::shell::gpio::{spawn_edge_pipeline, BeamsConfig, ChannelEdgeSource};
+use crate::shell::serial::{spawn_laser, LaserConfig, LaserMode};
+use crate::sim::beams::Rod;
+use crate::sim::controller::{parse_orient, parse_pos, Action, ControllerError, VirtualController};
+use crate::sim::laser::{LaserModel, LaserParams};
+use crate::sim::robot::{ControllerClock, IoInterruptSchedule, LinkModel, Robot, RobotParams};
+use crate::sim::scene::Scene;
+use crate::sim::truth::{Nominal, Truth};
+use crate::time::Nanos;
+use serde::Serialize;
+use std::cmp::Ordering as CmpOrdering;
+use std::collections::BinaryHeap;
+use std::sync::atomic::Ordering;
+use std::sync::Arc;
+use std::time::Duration;
+use tokio::io::{AsyncBufReadExt, AsyncWriteExt, BufReader};
+use tokio::net::tcp::{OwnedReadHalf, OwnedWriteHalf};
+use tokio::net::TcpStream;
+use tokio::sync::mpsc;
+use tokio_serial::SerialPort;
 
 /// Where the default nominal data comes from (written into generated modules).
-pub const DEFAULT_NOMINAL_SOURCE: &str = "built-in default";
+pub const DEFAULT_NOMINAL_SOURCE: &str = "virtual cell nominal data, seed 1";
+
+/// The seed whose nominal data the committed RAPID modules use.
+pub const DEFAULT_SEED: u64 = 1;
+
+/// Virtual time of robot time 0, ns.
+const T0_NS: Nanos = 1_000_000_000;
+/// The simulated OPTEX's output period, s (one 6-byte frame per ms at 115 200 baud).
+const LASER_OUTPUT_PERIOD_S: f64 = 0.001;
+/// Transmission time of one frame at 115 200 baud, 8N1, s.
+const FRAME_TIME_S: f64 = 6.0 * 10.0 / 115_200.0;
+/// How long to wait (wall time) for the daemon to consume one item.
+const CONSUME_TIMEOUT: Duration = Duration::from_secs(10);
+
+/// Why the virtual cell could not run.
+#[derive(Debug, thiserror::Error)]
+pub enum CellError {
+    /// The daemon could not start.
+    #[error("daemon: {0}")]
+    Daemon(String),
+    /// A socket, pty or temp-dir operation failed; `what` says which.
+    #[error("{what}: {source}")]
+    Io {
+        /// The operation.
+        what: &'static str,
+        /// The OS error.
+        source: std::io::Error,
+    },
+    /// The daemon did not consume an item in time; `what` says which.
+    #[error("the daemon stalled on {what}")]
+    Stalled {
+        /// The item.
+        what: String,
+    },
+    /// The sequence could not be built.
+    #[error("{0}")]
+    Sequence(#[from] sequence::SequenceError),
+    /// The controller could not run its sequence.
+    #[error("controller: {0}")]
+    Controller(#[from] ControllerError),
+}
+
+fn io_err(what: &'static str) -> impl FnOnce(std::io::Error) -> CellError {
+    move |source| CellError::Io { what, source }
+}
+
+/// Options of one virtual-cell run.
+#[derive(Debug, Clone, PartialEq)]
+pub struct CellOptions {
+    /// The seed of the cell (truth, noise).
+    pub seed: u64,
+    /// The U-tool loop speed, mm/s (default: the sequences' 400).
+    pub loop_speed_mm_s: Option<f64>,
+    /// Sleep until each event's time (a rehearsal with real timing).
+    pub realtime: bool,
+    /// Tell the daemon the sensors' latencies and the link delay (the default); without
+    /// it the daemon assumes zero latencies everywhere.
+    pub latency_compensation: bool,
+}
+
+impl Default for CellOptions {
+    fn default() -> Self {
+        Self {
+            seed: DEFAULT_SEED,
+            loop_speed_mm_s: None,
+            realtime: false,
+            latency_compensation: true,
+        }
+    }
+}
+
+/// One procedure's result against the truth.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct ProcedureReport {
+    /// The procedure.
+    pub name: String,
+    /// Whether it ran to `OK DONE` and its result was applied.
+    pub ok: bool,
+    /// Distance of the calibrated point from the truth, mm.
+    pub position_error_mm: Option<f64>,
+    /// Angle of the calibrated direction from the truth, degrees (null where none).
+    pub angle_error_deg: Option<f64>,
+    /// Robot time from `START` to `FINISH`'s reply, s.
+    pub duration_s: f64,
+    /// The `FINISH` reply (or the refusal).
+    pub reply: String,
+    /// `GET quality`.
+    pub quality: Option<String>,
+    /// The U-tool loop speed used, mm/s.
+    pub loop_speed_mm_s: f64,
+}
+
+/// The procedures to run for `requested`, prerequisites first, each once.
+pub fn plan(requested: &[Procedure]) -> Vec<Procedure> {
+    let mut out: Vec<Procedure> = Vec::new();
+    for p in requested {
+        for q in [p.prerequisite(), Some(*p)].into_iter().flatten() {
+            if !out.contains(&q) {
+                out.push(q);
+            }
+        }
+    }
+    out
+}
+
+/// The sequences' nominal data from the virtual cell's nominal data.
+pub fn sequence_nominal(n: &Nominal, motion: MotionNominal) -> SequenceNominal {
+    let arr = |v: &Vec3| [v.x, v.y, v.z];
+    let pose = |p: &Pose| PoseNominal {
+        trans: arr(&p.trans),
+        rot: p.quat_abb(),
+    };
+    let blisk_frame = Pose::new(n.blisk.inner_circle_centre(), n.blisk.frame.rot);
+    let faces: Vec<(u8, Vec3, [Vec3; 3])> = n
+        .ingot_faces
+        .iter()
+        .enumerate()
+        .map(|(i, f)| ((i + 1) as u8, f.normal_b, f.points_b))
+        .collect();
+    SequenceNominal {
+        home_rot: [0.0, 1.0, 0.0, 0.0],
+        laser: LaserNominal {
+            origin_e: arr(&n.laser_mount.origin_e),
+            dir_e: arr(&n.laser_mount.dir_e),
+            standoff_mm: 85.0,
+        },
+        cylinder: CylinderNominal {
+            centre: arr(&n.cylinder.top_centre()),
+            axis: arr(&n.cylinder.frame.transform_vector(&Vec3::z())),
+            inner_radius_mm: n.cylinder.inner_radius,
+        },
+        box_: BoxNominal {
+            frame: pose(&n.ingot.frame),
+            points: box_points_from(&faces),
+        },
+        blisk: BliskNominal {
+            frame: pose(&blisk_frame),
+            inner_radius_mm: n.blisk.inner_radius,
+        },
+        utool: UToolNominal {
+            crossing: arr(&n.utool.crossing),
+            plane_normal: arr(&n.utool.plane_normal),
+            beam_dirs: [arr(&n.utool.beam_dirs[0]), arr(&n.utool.beam_dirs[1])],
+        },
+        rod: RodNominal {
+            radius_mm: n.rod.radius,
+            tip_e: arr(&n.rod.tip_e),
+            dir_e: arr(&n.rod.dir_e),
+        },
+        drill: DrillNominal {
+            tip_e: arr(&n.drill.tip_e),
+            dir_e: arr(&n.drill.dir_e),
+        },
+        motion,
+    }
+}
 
 /// The nominal data the committed RAPID modules are generated from.
 pub fn default_sequence_nominal() -> SequenceNominal {
-    SequenceNominal::default()
+    let (_, nominal) = Truth::draw(DEFAULT_SEED);
+    sequence_nominal(&nominal, MotionNominal::default())
+}
+
+/// Something to deliver to the daemon at its arrival time.
+#[derive(Debug, Clone, PartialEq)]
+enum Payload {
+    Pose(String),
+    Laser(Vec<u8>),
+    Edge(RawEdge),
+}
+
+#[derive(Debug, Clone, PartialEq)]
+struct Delivery {
+    arrival: f64,
+    order: u64,
+    payload: Payload,
+}
+
+impl Eq for Delivery {}
+
+impl Ord for Delivery {
+    fn cmp(&self, other: &Self) -> CmpOrdering {
+        // A min-heap on (arrival, order).
+        other
+            .arrival
+            .total_cmp(&self.arrival)
+            .then_with(|| other.order.cmp(&self.order))
+    }
+}
+
+impl PartialOrd for Delivery {
+    fn partial_cmp(&self, other: &Self) -> Option<CmpOrdering> {
+        Some(self.cmp(other))
+    }
+}
+
+/// What is mounted on the flange during a procedure.
+enum Effector {
+    Laser,
+    Rod(Rod),
+}
+
+struct Link {
+    reader: BufReader<OwnedReadHalf>,
+    writer: OwnedWriteHalf,
+}
+
+impl Link {
+    async fn exchange(&mut self, line: &str) -> Result<String, CellError> {
+        self.writer
+            .write_all(format!("{line}\n").as_bytes())
+            .await
+            .map_err(io_err("sending a request"))?;
+        let mut reply = String::new();
+        let n = tokio::time::timeout(CONSUME_TIMEOUT, self.reader.read_line(&mut reply))
+            .await
+            .map_err(|_| CellError::Stalled {
+                what: format!("the reply to '{line}'"),
+            })?
+            .map_err(io_err("reading a reply"))?;
+        if n == 0 {
+            return Err(CellError::Stalled {
+                what: format!("'{line}': the daemon closed the connection"),
+            });
+        }
+        Ok(reply.trim_end().to_string())
+    }
+}
+
+/// The running cell.
+struct Cell<'a> {
+    clock: Arc<VirtualClock>,
+    metrics: Arc<Metrics>,
+    link: Link,
+    pty: tokio_serial::SerialStream,
+    edges_tx: mpsc::Sender<RawEdge>,
+    codec: OptexCodec,
+    robot: Robot,
+    truth: Truth,
+    scene: Scene,
+    laser: LaserModel,
+    ctrl_clock: ControllerClock,
+    link_model: LinkModel,
+    ticks: IoInterruptSchedule,
+    heap: BinaryHeap<Delivery>,
+    order: u64,
+    sensor_until: f64,
+    pose_until: f64,
+    reporting: bool,
+    laser_expected: u64,
+    edges_expected: u64,
+    effector: Effector,
+    realtime: bool,
+    wall_start: Nanos,
+    out: &'a mut (dyn FnMut(String) + Send),
+}
+
+fn ns(t: f64) -> Nanos {
+    T0_NS + (t * 1e9).round() as Nanos
+}
+
+fn pose_line(ms: u64, p: &Pose) -> String {
+    let q = p.quat_abb();
+    format!(
+        "P {ms} {:.3} {:.3} {:.3} {:.6} {:.6} {:.6} {:.6}",
+        p.trans.x, p.trans.y, p.trans.z, q[0], q[1], q[2], q[3]
+    )
+}
+
+impl Cell<'_> {
+    fn push(&mut self, arrival: f64, payload: Payload) {
+        self.order += 1;
+        self.heap.push(Delivery {
+            arrival,
+            order: self.order,
+            payload,
+        });
+    }
+
+    /// Pose reports of the interrupt ticks in `[from, to)`.
+    fn gen_poses(&mut self, from: f64, to: f64) {
+        for t in self.ticks.times(from, to) {
+            let line = pose_line(self.ctrl_clock.read_ms(t), &self.robot.commanded(t));
+            let arrival = t + self.link_model.delay_s();
+            self.push(arrival, Payload::Pose(line));
+        }
+    }
+
+    /// Sensor events (laser frames or beam edges) that happen in `[sensor_until, to)`.
+    fn gen_sensors(&mut self, to: f64) {
+        let from = self.sensor_until;
+        if to <= from {
+            return;
+        }
+        match &self.effector {
+            Effector::Laser => {
+                let mut k = (from / LASER_OUTPUT_PERIOD_S).ceil() as i64;
+                loop {
+                    let t = k as f64 * LASER_OUTPUT_PERIOD_S;
+                    if t >= to {
+                        break;
+                    }
+                    let reading = self.laser.output(t, &self.robot, &self.scene);
+                    let frame = self.codec.reply_frame(reading).or_else(|| {
+                        // A distance the codec cannot carry is sent as out of range.
+                        self.codec.reply_frame(Reading::OutOfRange)
+                    });
+                    if let Some(frame) = frame {
+                        self.push(t + FRAME_TIME_S, Payload::Laser(frame.to_vec()));
+                    }
+                    k += 1;
+                }
+            }
+            Effector::Rod(rod) => {
+                let edges = self.truth.utool.edges(&self.robot, rod, from, to);
+                for e in edges {
+                    let raw = RawEdge {
+                        line: if e.beam == 1 { 17 } else { 27 },
+                        kind: if e.blocked {
+                            EdgeKind::Falling
+                        } else {
+                            EdgeKind::Rising
+                        },
+                        stamp: ns(e.t),
+                    };
+                    self.push(e.t, Payload::Edge(raw));
+                }
+            }
+        }
+        self.sensor_until = to;
+    }
+
+    async fn pace(&self, t: f64) {
+        if self.realtime {
+            let due = self.wall_start + (t * 1e9) as Nanos;
+            let wait = due - monotonic_now();
+            if wait > 0 {
+                tokio::time::sleep(Duration::from_nanos(wait as u64)).await;
+            }
+        }
+        self.clock.advance_to(ns(t));
+    }
+
+    /// Delivers everything arriving before `limit`, in arrival order.
+    async fn flush(&mut self, limit: f64) -> Result<(), CellError> {
+        if self.reporting {
+            let from = self.pose_until;
+            self.gen_poses(from, limit.min(self.robot.now()).max(from));
+            self.pose_until = self.pose_until.max(limit.min(self.robot.now()));
+        }
+        self.gen_sensors(limit);
+        while self.heap.peek().is_some_and(|d| d.arrival < limit) {
+            let Some(d) = self.heap.pop() else { break };
+            self.pace(d.arrival).await;
+            self.deliver(d.payload).await?;
+        }
+        Ok(())
+    }
+
+    async fn deliver(&mut self, payload: Payload) -> Result<(), CellError> {
+        match payload {
+            Payload::Pose(line) => {
+                let reply = self.link.exchange(&line).await?;
+                if reply != "OK" {
+                    (self.out)(format!("  pose report refused: {reply}"));
+                }
+            }
+            Payload::Laser(frame) => {
+                self.pty
+                    .write_all(&frame)
+                    .await
+                    .map_err(io_err("writing a laser frame"))?;
+                self.laser_expected += 1;
+                let want = self.laser_expected;
+                let m = self.metrics.clone();
+                wait_for(
+                    move || m.laser_readings.load(Ordering::SeqCst) >= want,
+                    "a laser reading",
+                )
+                .await?;
+            }
+            Payload::Edge(raw) => {
+                self.edges_tx
+                    .send(raw)
+                    .await
+                    .map_err(|_| CellError::Stalled {
+                        what: "the edge pipeline (closed)".into(),
+                    })?;
+                self.edges_expected += 1;
+                let want = self.edges_expected;
+                let m = self.metrics.clone();
+                wait_for(
+                    move || m.edges.load(Ordering::SeqCst) >= want,
+                    "a beam edge",
+                )
+                .await?;
+            }
+        }
+        Ok(())
+    }
+
+    /// One request: deliver what arrives first, send it, wait for the reply, and let the
+    /// robot stand for the round trip.
+    async fn request(&mut self, line: &str, at: f64) -> Result<String, CellError> {
+        let up = self.link_model.delay_s();
+        let down = self.link_model.delay_s();
+        if self.reporting {
+            let from = self.pose_until;
+            self.gen_poses(from, at.max(from));
+        }
+        self.pose_until = at + up + down;
+        self.flush_sensors_and_heap(at + up).await?;
+        self.pace(at + up).await;
+        let reply = self.link.exchange(line).await?;
+        self.robot.wait(up + down);
+        Ok(reply)
+    }
+
+    async fn flush_sensors_and_heap(&mut self, limit: f64) -> Result<(), CellError> {
+        self.gen_sensors(limit);
+        while self.heap.peek().is_some_and(|d| d.arrival < limit) {
+            let Some(d) = self.heap.pop() else { break };
+            self.pace(d.arrival).await;
+            self.deliver(d.payload).await?;
+        }
+        Ok(())
+    }
+
+    async fn run_procedure(
+        &mut self,
+        p: Procedure,
+        nominal: &SequenceNominal,
+    ) -> Result<ProcedureReport, CellError> {
+        self.effector = match p {
+            Procedure::UshapeTool => Effector::Rod(self.truth.rod),
+            Procedure::UshapeObject => Effector::Rod(self.truth.drill),
+            _ => Effector::Laser,
+        };
+        self.sensor_until = self.robot.now();
+        let seq = sequence::build(p, nominal)?;
+        let mut ctrl = VirtualController::new(seq)?;
+        let mut started = None;
+        let mut finished = None;
+        let outcome = loop {
+            match ctrl.step(&mut self.robot)? {
+                Action::Say { text, at } => (self.out)(format!("[{at:8.3} s] {text}")),
+                Action::Report { on, at } => {
+                    self.flush(at).await?;
+                    if on {
+                        self.pose_until = at;
+                    }
+                    self.reporting = on;
+                }
+                Action::Send { line, at } => {
+                    let reply = self.request(&line, at).await?;
+                    if line.starts_with("START") {
+                        started = Some(at);
+                    }
+                    if line == "FINISH" {
+                        finished = Some(self.robot.now());
+                    }
+                    if line.starts_with("END") || line == "FINISH" || reply.starts_with("ERR") {
+                        (self.out)(format!("[{at:8.3} s]   {line} -> {reply}"));
+                    }
+                    if let Err(e) = ctrl.reply(&reply) {
+                        (self.out)(format!("[{at:8.3} s]   refused, aborting: {e}"));
+                    }
+                }
+                Action::Done(outcome) => break outcome,
+            }
+        };
+        let duration = match (started, finished) {
+            (Some(a), Some(b)) => b - a,
+            (Some(a), None) => self.robot.now() - a,
+            _ => 0.0,
+        };
+        let (pos_err, ang_err) = score(p, &self.truth, &outcome.results);
+        Ok(ProcedureReport {
+            name: p.as_str().into(),
+            ok: outcome.applied && pos_err.is_some(),
+            position_error_mm: pos_err,
+            angle_error_deg: ang_err,
+            duration_s: duration,
+            reply: if outcome.finish_reply.is_empty() {
+                ctrl.failure().map(|e| e.to_string()).unwrap_or_default()
+            } else {
+                outcome.finish_reply.clone()
+            },
+            quality: outcome.results.get("quality").cloned(),
+            loop_speed_mm_s: nominal.motion.loop_speed_mm_s,
+        })
+    }
+}
+
+async fn wait_for(done: impl Fn() -> bool, what: &str) -> Result<(), CellError> {
+    let start = monotonic_now();
+    let limit = CONSUME_TIMEOUT.as_nanos() as Nanos;
+    let mut spins = 0u32;
+    while !done() {
+        if monotonic_now() - start > limit {
+            return Err(CellError::Stalled { what: what.into() });
+        }
+        spins += 1;
+        if spins < 200 {
+            tokio::task::yield_now().await;
+        } else {
+            tokio::time::sleep(Duration::from_micros(50)).await;
+        }
+    }
+    Ok(())
+}
+
+/// The result's error against the truth: (position mm, angle deg).
+fn score(
+    p: Procedure,
+    truth: &Truth,
+    results: &std::collections::BTreeMap<String, String>,
+) -> (Option<f64>, Option<f64>) {
+    let get_pos = |k: &str| results.get(k).and_then(|s| parse_pos(s));
+    let get_z = |k: &str| {
+        results
+            .get(k)
+            .and_then(|s| parse_orient(s))
+            .map(|r| r * Vec3::z())
+    };
+    let ang = |z: Option<Vec3>, want: Vec3| z.map(|z| angle_between_vectors_deg(&z, &want));
+    match p {
+        Procedure::LaserTool => {
+            let m = &truth.laser_mount;
+            let want = m.origin_e + m.dir_e * 85.0;
+            (
+                get_pos("tframe_trans").map(|v| (v - want).norm()),
+                ang(get_z("tframe_rot"), m.dir_e),
+            )
+        }
+        Procedure::ThreePlane => {
+            let f = &truth.ingot.frame;
+            let angle = results
+                .get("uframe_rot")
+                .and_then(|s| parse_orient(s))
+                .map(|r| r.angle_to(&f.rot).to_degrees());
+            (get_pos("uframe_trans").map(|v| (v - f.trans).norm()), angle)
+        }
+        Procedure::Blisk => (
+            get_pos("uframe_trans").map(|v| (v - truth.blisk.inner_circle_centre()).norm()),
+            None,
+        ),
+        Procedure::UshapeTool => (
+            get_pos("tframe_trans").map(|v| (v - truth.rod_tcp()).norm()),
+            None,
+        ),
+        Procedure::UshapeObject => (
+            get_pos("tframe_trans").map(|v| (v - truth.drill.tip_e).norm()),
+            ang(get_z("tframe_rot"), truth.drill.dir_e),
+        ),
+    }
+}
+
+/// The daemon's configuration for the virtual cell: loopback, port 0, the sensors'
+/// latencies as a real installation would configure them.
+fn daemon_config(compensate: bool, laser: &LaserParams) -> (Config, LaserConfig, BeamsConfig) {
+    let mut config = Config::default();
+    config.controller.listen = std::net::SocketAddr::from(([127, 0, 0, 1], 0));
+    config.controller.idle_timeout_s = 600.0;
+    config.controller.rate_limit_per_s = 5_000.0;
+    let mut lcfg = LaserConfig {
+        mode: LaserMode::Continuous,
+        response_time_ms: laser.response_s() * 1e3,
+        ..LaserConfig::default()
+    };
+    let mut bcfg = BeamsConfig::default();
+    if !compensate {
+        lcfg.response_time_ms = 0.0;
+        bcfg.response_time_us = 0.0;
+        config.align.link_delay_ms = 0.0;
+        config.procedures.link_delay_ms = 0.0;
+    }
+    (config, lcfg, bcfg)
+}
+
+/// Runs `procedures` (prerequisites added) in one virtual cell; `out` gets the operator's
+/// log lines.
+pub async fn run(
+    procedures: &[Procedure],
+    opts: &CellOptions,
+    out: &mut (dyn FnMut(String) + Send),
+) -> Result<Vec<ProcedureReport>, CellError> {
+    let (truth, nominal) = Truth::draw(opts.seed);
+    let mut motion = MotionNominal::default();
+    if let Some(v) = opts.loop_speed_mm_s {
+        motion.loop_speed_mm_s = v;
+    }
+    let seq_nominal = sequence_nominal(&nominal, motion);
+    let laser_params = LaserParams::default();
+    let (config, mut lcfg, bcfg) = daemon_config(opts.latency_compensation, &laser_params);
+
+    let clock = VirtualClock::new(T0_NS);
+    let dyn_clock: Arc<dyn Clock> = clock.clone();
+    let (pty, slave) = tokio_serial::SerialStream::pair().map_err(|e| CellError::Io {
+        what: "opening a pseudo-terminal",
+        source: std::io::Error::other(e.to_string()),
+    })?;
+    lcfg.port = slave.name().unwrap_or_default();
+    let codec = lcfg.codec().map_err(|e| CellError::Daemon(e.to_string()))?;
+    let (laser_tx, laser_rx) = mpsc::channel(4096);
+    let laser_task = spawn_laser(lcfg, dyn_clock.clone(), laser_tx);
+    let (edges_tx, source) = ChannelEdgeSource::channel(1024);
+    let (edge_tx, edge_rx) = mpsc::channel(1024);
+    let edge_task = spawn_edge_pipeline(source, &bcfg, edge_tx);
+
+    let data_dir = tempfile::tempdir().map_err(io_err("creating the data dir"))?;
+    let daemon = Daemon::bind(
+        config,
+        data_dir.path().to_path_buf(),
+        DaemonIo {
+            clock: dyn_clock,
+            laser: Some(laser_rx),
+            edges: Some(edge_rx),
+        },
+    )
+    .await
+    .map_err(|e| CellError::Daemon(e.to_string()))?;
+    let addr = daemon
+        .local_addr()
+        .ok_or_else(|| CellError::Daemon("no listening address".into()))?;
+    let metrics = daemon.metrics();
+    let (stop_tx, stop_rx) = tokio::sync::oneshot::channel::<()>();
+    let daemon_task = tokio::spawn(daemon.run(async move {
+        let _ = stop_rx.await;
+    }));
+    out(format!(
+        "virtual cell: seed {}, daemon on {addr}, laser on {}",
+        opts.seed,
+        slave.name().unwrap_or_default()
+    ));
+    let stream = TcpStream::connect(addr)
+        .await
+        .map_err(io_err("connecting to the daemon"))?;
+    let (r, w) = stream.into_split();
+    let home = Pose::new(
+        Vec3::new(800.0, 0.0, 600.0),
+        crate::geometry::rot_from_abb([0.0, 1.0, 0.0, 0.0])
+            .map_err(|e| CellError::Daemon(e.to_string()))?,
+    );
+    let mut cell = Cell {
+        clock: clock.clone(),
+        metrics,
+        link: Link {
+            reader: BufReader::new(r),
+            writer: w,
+        },
+        pty,
+        edges_tx,
+        codec,
+        robot: Robot::new(home, RobotParams::default(), opts.seed),
+        scene: truth.scene(),
+        laser: LaserModel::new(truth.laser_mount, laser_params, opts.seed),
+        truth,
+        ctrl_clock: ControllerClock::new(opts.seed),
+        link_model: LinkModel::new(opts.seed),
+        ticks: IoInterruptSchedule::new(50.0, opts.seed),
+        heap: BinaryHeap::new(),
+        order: 0,
+        sensor_until: 0.0,
+        pose_until: 0.0,
+        reporting: false,
+        laser_expected: 0,
+        edges_expected: 0,
+        effector: Effector::Laser,
+        realtime: opts.realtime,
+        wall_start: monotonic_now(),
+        out,
+    };
+    let hello = cell.request("HELLO 1", 0.0).await?;
+    (cell.out)(format!("controller: HELLO 1 -> {hello}"));
+    let mut reports = Vec::new();
+    for p in plan(procedures) {
+        let report = cell.run_procedure(p, &seq_nominal).await?;
+        reports.push(report);
+    }
+    drop(cell);
+    let _ = stop_tx.send(());
+    let _ = daemon_task.await;
+    laser_task.abort();
+    edge_task.abort();
+    drop(slave);
+    Ok(reports)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn plan_adds_prerequisites_once() {
+        assert_eq!(
+            plan(&[Procedure::ThreePlane, Procedure::Blisk]),
+            vec![
+                Procedure::LaserTool,
+                Procedure::ThreePlane,
+                Procedure::Blisk
+            ]
+        );
+        assert_eq!(
+            plan(&[Procedure::UshapeObject]),
+            vec![Procedure::UshapeTool, Procedure::UshapeObject]
+        );
+    }
+
+    #[test]
+    fn default_nominal_builds_every_sequence() {
+        let n = default_sequence_nominal();
+        assert!(sequence::build_all(&n).is_ok());
+    }
+
+    #[test]
+    fn deliveries_pop_in_arrival_order() {
+        let mut h = BinaryHeap::new();
+        for (i, a) in [0.3, 0.1, 0.2, 0.1].into_iter().enumerate() {
+            h.push(Delivery {
+                arrival: a,
+                order: i as u64,
+                payload: Payload::Pose(String::new()),
+            });
+        }
+        let order: Vec<(f64, u64)> =
+            std::iter::from_fn(|| h.pop().map(|d| (d.arrival, d.order))).collect();
+        assert_eq!(order, vec![(0.1, 1), (0.1, 3), (0.2, 2), (0.3, 0)]);
+    }
 }
