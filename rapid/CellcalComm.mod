@@ -157,6 +157,12 @@ MODULE CellcalComm
     ccReporting := FALSE;
   ENDPROC
 
+  PROC CcPoseNow()
+    IF ccReporting ISleep ccPoseInt;
+    CcSendPose;
+    IF ccReporting IWatch ccPoseInt;
+  ENDPROC
+
   PROC CcSendPose()
     VAR robtarget p;
     VAR num t;

@@ -91,8 +91,14 @@ pub fn table(reports: &[ProcedureReport]) -> String {
     s
 }
 
-/// Runs the command.
+/// Runs the command. The daemon's own log goes to stderr when `RUST_LOG` is set.
 pub fn run(args: &SimulateArgs) -> Result<(), CliError> {
+    if std::env::var_os("RUST_LOG").is_some() {
+        let _ = tracing_subscriber::fmt()
+            .with_env_filter(tracing_subscriber::EnvFilter::from_default_env())
+            .with_writer(std::io::stderr)
+            .try_init();
+    }
     let json = args.json;
     let mut print = |line: String| {
         if !json {

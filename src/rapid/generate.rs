@@ -304,6 +304,7 @@ fn write_instr(w: &mut Writer, module: &str, instr: &Instr) -> Result<(), Genera
             finite(module, "WaitTime", &[*seconds])?;
             w.line(&format!("WaitTime {};", num(*seconds, 3)));
         }
+        Instr::PoseNow => w.line("CcPoseNow;"),
         Instr::Report(true) => w.line("CcReportOn;"),
         Instr::Report(false) => w.line("CcReportOff;"),
         Instr::Finish { apply } => {
@@ -493,6 +494,12 @@ const COMM_TEXT: &str = r#"MODULE CellcalComm
   PROC CcReportOff()
     ISleep ccPoseInt;
     ccReporting := FALSE;
+  ENDPROC
+
+  PROC CcPoseNow()
+    IF ccReporting ISleep ccPoseInt;
+    CcSendPose;
+    IF ccReporting IWatch ccPoseInt;
   ENDPROC
 
   PROC CcSendPose()

@@ -196,6 +196,10 @@ pub enum Instr {
         /// Seconds.
         seconds: f64,
     },
+    /// Send one pose report now, from the main routine (`CcPoseNow`): the step that
+    /// follows gets a flange pose at its very end, so every sensor event before it lies
+    /// inside the sampled span.
+    PoseNow,
     /// Switch the pose reports (the I/O interrupt: `IWatch` on, `ISleep` off).
     Report(bool),
     /// `FINISH`; on `OK DONE` fetch the result and write it into the RAPID data, on

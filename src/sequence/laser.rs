@@ -7,6 +7,10 @@ use super::{
 };
 use crate::geometry::{Rot, Vec3};
 
+/// Standing time with pose reports on before a scan starts and after it stops, s: longer
+/// than the laser's response plus two report periods.
+const REPORT_MARGIN_S: f64 = 0.06;
+
 /// Formats a number as a request token: `dec` decimals, trailing zeros trimmed (what
 /// RAPID's `NumToStr` writes).
 pub(crate) fn num(v: f64, dec: usize) -> String {
@@ -70,10 +74,19 @@ fn scan(
 ) {
     let a = seq.constant(&format!("{name}a"), arr(&from), quat(r));
     let b = seq.constant(&format!("{name}b"), arr(&to), quat(r));
-    seq.move_l(Place::at(&a), n.motion.transfer_speed_mm_s);
+    // Reports run from before the approach until after the stop, so that every laser
+    // reading of the scan lies inside the sampled span of flange poses.
     seq.push(Instr::Report(true));
+    seq.move_l(Place::at(&a), n.motion.transfer_speed_mm_s);
+    seq.push(Instr::Wait {
+        seconds: REPORT_MARGIN_S,
+    });
     seq.request(format!("BEGIN SCAN {index}"));
     seq.move_l(Place::at(&b), n.motion.scan_speed_mm_s);
+    seq.push(Instr::Wait {
+        seconds: REPORT_MARGIN_S,
+    });
+    seq.push(Instr::PoseNow);
     match store {
         Some(var) => seq.request_pos("END SCAN", var),
         None => seq.request_then("END SCAN", "["),
@@ -212,6 +225,7 @@ pub(super) fn three_plane(n: &SequenceNominal) -> Result<Sequence, SequenceError
         seq.push(Instr::Wait {
             seconds: n.motion.settle_s,
         });
+        seq.push(Instr::PoseNow);
         seq.request_then(format!("MEASURE {face} {i}"), "[");
         seq.push(Instr::Report(false));
         seq.move_l(Place::offs(&t, off), n.motion.transfer_speed_mm_s);

@@ -73,6 +73,7 @@ fn beam_loop(seq: &mut Sequence, centre: &str, k: usize, var: &str, g: &LoopGeom
         normal: arr(&g.normal),
         speed_mm_s: g.speed,
     });
+    seq.push(Instr::PoseNow);
     seq.request_pos("END LOOP", var);
     seq.push(Instr::Report(false));
     seq.move_l(Place::offs(centre, above), approach);
@@ -135,6 +136,7 @@ pub(super) fn ushape_tool(n: &SequenceNominal) -> Result<Sequence, SequenceError
         normal: arr(&g.normal),
         speed_mm_s: g.speed,
     });
+    seq.push(Instr::PoseNow);
     seq.request_pos("END LOOP", "posL3");
     seq.push(Instr::Report(false));
     seq.move_l(Place::offs(&l2r, above), approach);
@@ -177,6 +179,7 @@ pub(super) fn ushape_tool(n: &SequenceNominal) -> Result<Sequence, SequenceError
         seq.push(Instr::Report(true));
         seq.request(format!("BEGIN TIP {}", k + 1));
         seq.move_l(Place::offs(&t, end), tip_speed);
+        seq.push(Instr::PoseNow);
         seq.request_then("END TIP", "[");
         seq.push(Instr::Report(false));
         seq.move_l(Place::offs(&t, above), approach);
@@ -243,6 +246,7 @@ pub(super) fn ushape_object(n: &SequenceNominal) -> Result<Sequence, SequenceErr
         normal: arr(&g.normal),
         speed_mm_s: g.speed,
     });
+    seq.push(Instr::PoseNow);
     seq.request_pos("END LOOP", "posL2");
     seq.push(Instr::Report(false));
     seq.move_l(Place::offs(&l1r, above), approach);
@@ -258,6 +262,7 @@ pub(super) fn ushape_object(n: &SequenceNominal) -> Result<Sequence, SequenceErr
     seq.push(Instr::Report(true));
     seq.request("BEGIN TIP 1");
     seq.move_l(Place::offs(&t, end), tip_speed);
+    seq.push(Instr::PoseNow);
     seq.request_then("END TIP", "[");
     seq.push(Instr::Report(false));
     seq.move_l(Place::offs(&t, above), approach);

@@ -280,7 +280,8 @@ impl Link {
 struct Cell<'a> {
     clock: Arc<VirtualClock>,
     metrics: Arc<Metrics>,
-    link: Link,
+    link: Option<Link>,
+    addr: std::net::SocketAddr,
     pty: tokio_serial::SerialStream,
     edges_tx: mpsc::Sender<RawEdge>,
     codec: OptexCodec,
@@ -317,6 +318,12 @@ fn pose_line(ms: u64, p: &Pose) -> String {
 }
 
 impl Cell<'_> {
+    fn link_mut(&mut self) -> Result<&mut Link, CellError> {
+        self.link.as_mut().ok_or_else(|| CellError::Stalled {
+            what: "a request without a controller session".into(),
+        })
+    }
+
     fn push(&mut self, arrival: f64, payload: Payload) {
         self.order += 1;
         self.heap.push(Delivery {
@@ -409,7 +416,7 @@ impl Cell<'_> {
     async fn deliver(&mut self, payload: Payload) -> Result<(), CellError> {
         match payload {
             Payload::Pose(line) => {
-                let reply = self.link.exchange(&line).await?;
+                let reply = self.link_mut()?.exchange(&line).await?;
                 if reply != "OK" {
                     (self.out)(format!("  pose report refused: {reply}"));
                 }
@@ -460,7 +467,7 @@ impl Cell<'_> {
         self.pose_until = at + up + down;
         self.flush_sensors_and_heap(at + up).await?;
         self.pace(at + up).await;
-        let reply = self.link.exchange(line).await?;
+        let reply = self.link_mut()?.exchange(line).await?;
         self.robot.wait(up + down);
         Ok(reply)
     }
@@ -486,6 +493,13 @@ impl Cell<'_> {
             _ => Effector::Laser,
         };
         self.sensor_until = self.robot.now();
+        // Each module opens its own session (CcOpen: connect, HELLO) and closes it (BYE).
+        self.link = Some(connect(self.addr).await?);
+        let at = self.robot.now();
+        let hello = self.request("HELLO 1", at).await?;
+        (self.out)(format!(
+            "[{at:8.3} s] controller connected: HELLO 1 -> {hello}"
+        ));
         let seq = sequence::build(p, nominal)?;
         let mut ctrl = VirtualController::new(seq)?;
         let mut started = None;
@@ -499,6 +513,13 @@ impl Cell<'_> {
                         self.pose_until = at;
                     }
                     self.reporting = on;
+                }
+                Action::PoseNow { at } => {
+                    let line = pose_line(self.ctrl_clock.read_ms(at), &self.robot.commanded(at));
+                    let reply = self.request(&line, at).await?;
+                    if reply != "OK" {
+                        (self.out)(format!("[{at:8.3} s]   pose report refused: {reply}"));
+                    }
                 }
                 Action::Send { line, at } => {
                     let reply = self.request(&line, at).await?;
@@ -539,6 +560,17 @@ impl Cell<'_> {
             loop_speed_mm_s: nominal.motion.loop_speed_mm_s,
         })
     }
+}
+
+async fn connect(addr: std::net::SocketAddr) -> Result<Link, CellError> {
+    let stream = TcpStream::connect(addr)
+        .await
+        .map_err(io_err("connecting to the daemon"))?;
+    let (r, w) = stream.into_split();
+    Ok(Link {
+        reader: BufReader::new(r),
+        writer: w,
+    })
 }
 
 async fn wait_for(done: impl Fn() -> bool, what: &str) -> Result<(), CellError> {
@@ -682,10 +714,6 @@ pub async fn run(
         opts.seed,
         slave.name().unwrap_or_default()
     ));
-    let stream = TcpStream::connect(addr)
-        .await
-        .map_err(io_err("connecting to the daemon"))?;
-    let (r, w) = stream.into_split();
     let home = Pose::new(
         Vec3::new(800.0, 0.0, 600.0),
         crate::geometry::rot_from_abb([0.0, 1.0, 0.0, 0.0])
@@ -694,10 +722,8 @@ pub async fn run(
     let mut cell = Cell {
         clock: clock.clone(),
         metrics,
-        link: Link {
-            reader: BufReader::new(r),
-            writer: w,
-        },
+        link: None,
+        addr,
         pty,
         edges_tx,
         codec,
@@ -720,8 +746,6 @@ pub async fn run(
         wall_start: monotonic_now(),
         out,
     };
-    let hello = cell.request("HELLO 1", 0.0).await?;
-    (cell.out)(format!("controller: HELLO 1 -> {hello}"));
     let mut reports = Vec::new();
     for p in plan(procedures) {
         let report = cell.run_procedure(p, &seq_nominal).await?;

@@ -59,6 +59,11 @@ pub enum Action {
         /// Robot time, s.
         at: f64,
     },
+    /// Send one pose report now (from the main routine), at robot time `at`.
+    PoseNow {
+        /// Robot time, s.
+        at: f64,
+    },
     /// The pose reports start (`true`) or stop at robot time `at`.
     Report {
         /// On or off.
@@ -226,6 +231,7 @@ impl VirtualController {
                 Instr::Wait { seconds } => {
                     robot.wait(seconds);
                 }
+                Instr::PoseNow => return Ok(Action::PoseNow { at: robot.now() }),
                 Instr::Report(on) => {
                     return Ok(Action::Report {
                         on,
