@@ -75,15 +75,16 @@ fn fmt_opt(v: Option<f64>, dec: usize) -> String {
 /// The table printed after the log.
 pub fn table(reports: &[ProcedureReport]) -> String {
     let mut s = String::from(
-        "procedure        ok    position error mm  angle error deg  duration s  FINISH\n",
+        "procedure        ok    position error mm  angle error deg  crossing mm  duration s  FINISH\n",
     );
     for r in reports {
         s.push_str(&format!(
-            "{:<16} {:<5} {:>17}  {:>15}  {:>10.2}  {}\n",
+            "{:<16} {:<5} {:>17}  {:>15}  {:>11}  {:>10.2}  {}\n",
             r.name,
             if r.ok { "yes" } else { "NO" },
             fmt_opt(r.position_error_mm, 4),
             fmt_opt(r.angle_error_deg, 4),
+            fmt_opt(r.crossing_error_mm, 4),
             r.duration_s,
             r.reply
         ));

@@ -135,6 +135,9 @@ pub struct ProcedureReport {
     pub reply: String,
     /// `GET quality`.
     pub quality: Option<String>,
+    /// ushape-tool: distance of `GET crossing` from the true beam crossing, mm (the loops'
+    /// precision alone, before the tip steps).
+    pub crossing_error_mm: Option<f64>,
     /// The U-tool loop speed used, mm/s.
     pub loop_speed_mm_s: f64,
 }
@@ -557,6 +560,7 @@ impl Cell<'_> {
                 outcome.finish_reply.clone()
             },
             quality: outcome.results.get("quality").cloned(),
+            crossing_error_mm: crossing_error(p, &self.truth, &outcome.results),
             loop_speed_mm_s: nominal.motion.loop_speed_mm_s,
         })
     }
@@ -589,6 +593,21 @@ async fn wait_for(done: impl Fn() -> bool, what: &str) -> Result<(), CellError> 
         }
     }
     Ok(())
+}
+
+/// ushape-tool's crossing against the true crossing (the middle of the beams' common
+/// normal), mm.
+fn crossing_error(
+    p: Procedure,
+    truth: &Truth,
+    results: &std::collections::BTreeMap<String, String>,
+) -> Option<f64> {
+    if p != Procedure::UshapeTool {
+        return None;
+    }
+    let got = results.get("crossing").and_then(|s| parse_pos(s))?;
+    let (want, _) = truth.utool.crossing()?;
+    Some((got - want).norm())
 }
 
 /// The result's error against the truth: (position mm, angle deg).
@@ -628,7 +647,7 @@ fn score(
         ),
         Procedure::UshapeTool => (
             get_pos("tframe_trans").map(|v| (v - truth.rod_tcp()).norm()),
-            None,
+            ang(get_z("tframe_rot"), truth.rod.dir_e),
         ),
         Procedure::UshapeObject => (
             get_pos("tframe_trans").map(|v| (v - truth.drill.tip_e).norm()),
