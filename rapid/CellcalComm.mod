@@ -92,10 +92,14 @@ MODULE CellcalComm
     IF ccReporting IWatch ccPoseInt;
   ERROR
     IF ERRNO = ERR_SOCK_CLOSED OR ERRNO = ERR_SOCK_TIMEOUT THEN
+      ! cellcal discards a run whose session ends: reconnect, then report the step as
+      ! failed so that the caller stops without applying anything.
       TPWrite "cellcal: link lost, reconnecting";
       CcConnect;
       CcExchangeOnce "HELLO 1";
-      RETRY;
+      ccReply := "ERR 430 link lost; reconnected, the run was discarded";
+      IF ccReporting IWatch ccPoseInt;
+      RETURN;
     ENDIF
   ENDPROC
 

@@ -135,8 +135,9 @@ pub struct ProcedureReport {
     pub reply: String,
     /// `GET quality`.
     pub quality: Option<String>,
-    /// ushape-tool: distance of `GET crossing` from the true beam crossing, mm (the loops'
-    /// precision alone, before the tip steps).
+    /// ushape-tool: distance of `GET crossing` from the true beam crossing within the
+    /// beam plane, mm: what the loops alone determine (the height along the plane's
+    /// normal comes from the tip steps).
     pub crossing_error_mm: Option<f64>,
     /// The U-tool loop speed used, mm/s.
     pub loop_speed_mm_s: f64,
@@ -607,7 +608,10 @@ fn crossing_error(
     }
     let got = results.get("crossing").and_then(|s| parse_pos(s))?;
     let (want, _) = truth.utool.crossing()?;
-    Some((got - want).norm())
+    let [b1, b2] = truth.utool.beams;
+    let n = b1.dir().cross(&b2.dir()).try_normalize(1e-9)?;
+    let d = got - want;
+    Some((d - n * n.dot(&d)).norm())
 }
 
 /// The result's error against the truth: (position mm, angle deg).
