@@ -121,6 +121,7 @@ MODULE CellcalComm
       TPWrite ccReply;
       CcExchange "ABORT";
       TPWrite "cellcal: run aborted, nothing applied";
+      CcClose;
       EXIT;
     ENDIF
   ENDPROC
@@ -130,6 +131,7 @@ MODULE CellcalComm
     IF NOT StrToVal(StrPart(ccReply, 4, StrLen(ccReply) - 3), value) THEN
       TPWrite "cellcal: not a pos: " + ccReply;
       CcExchange "ABORT";
+      CcClose;
       EXIT;
     ENDIF
   ENDPROC
@@ -139,6 +141,7 @@ MODULE CellcalComm
     IF NOT StrToVal(StrPart(ccReply, 4, StrLen(ccReply) - 3), value) THEN
       TPWrite "cellcal: not an orient: " + ccReply;
       CcExchange "ABORT";
+      CcClose;
       EXIT;
     ENDIF
   ENDPROC

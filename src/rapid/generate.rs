@@ -460,6 +460,7 @@ const COMM_TEXT: &str = r#"MODULE CellcalComm
       TPWrite ccReply;
       CcExchange "ABORT";
       TPWrite "cellcal: run aborted, nothing applied";
+      CcClose;
       EXIT;
     ENDIF
   ENDPROC
@@ -469,6 +470,7 @@ const COMM_TEXT: &str = r#"MODULE CellcalComm
     IF NOT StrToVal(StrPart(ccReply, 4, StrLen(ccReply) - 3), value) THEN
       TPWrite "cellcal: not a pos: " + ccReply;
       CcExchange "ABORT";
+      CcClose;
       EXIT;
     ENDIF
   ENDPROC
@@ -478,6 +480,7 @@ const COMM_TEXT: &str = r#"MODULE CellcalComm
     IF NOT StrToVal(StrPart(ccReply, 4, StrLen(ccReply) - 3), value) THEN
       TPWrite "cellcal: not an orient: " + ccReply;
       CcExchange "ABORT";
+      CcClose;
       EXIT;
     ENDIF
   ENDPROC

@@ -113,6 +113,7 @@ pub struct VirtualController {
     gets: Vec<String>,
     outcome: Outcome,
     failed: Option<ControllerError>,
+    aborted: bool,
     finished: bool,
 }
 
@@ -145,6 +146,7 @@ impl VirtualController {
             gets: Vec::new(),
             outcome: Outcome::default(),
             failed: None,
+            aborted: false,
             finished: false,
         })
     }
@@ -183,11 +185,16 @@ impl VirtualController {
             ));
         }
         if self.failed.is_some() {
-            if self.finished {
-                return Ok(Action::Done(self.outcome.clone()));
+            // As the module does: ABORT, then close the session (BYE), then stop.
+            if !self.aborted {
+                self.aborted = true;
+                return Ok(self.send(Pending::Abort, "ABORT".into(), robot));
             }
-            self.finished = true;
-            return Ok(self.send(Pending::Abort, "ABORT".into(), robot));
+            if !self.finished {
+                self.finished = true;
+                return Ok(self.send(Pending::Bye, "BYE".into(), robot));
+            }
+            return Ok(Action::Done(self.outcome.clone()));
         }
         while let Some(instr) = self.seq.instrs.get(self.pc).cloned() {
             self.pc += 1;
@@ -455,6 +462,11 @@ mod tests {
         };
         assert_eq!(line, "ABORT");
         c.reply("OK ABORTED 1").expect("ok");
+        let Action::Send { line, .. } = c.step(&mut r).expect("bye") else {
+            panic!("then BYE")
+        };
+        assert_eq!(line, "BYE");
+        c.reply("OK BYE").expect("ok");
         assert!(matches!(c.step(&mut r), Ok(Action::Done(o)) if !o.applied));
     }
 }
