@@ -109,7 +109,7 @@ impl Calculator {
                 angle_deg,
                 radius_mm,
             } => {
-                if !(radius_mm >= 0.0) {
+                if radius_mm.is_nan() || radius_mm < 0.0 {
                     return Err(refused("CALC RECOVERY: radius must not be negative"));
                 }
                 let body = figure(recovery_eq12(angle_deg, radius_mm));

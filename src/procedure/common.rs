@@ -185,7 +185,7 @@ pub fn scan_profile(ctx: &Ctx) -> Result<Profile, ErrorReply> {
         return Err(sensor("scan: no readings"));
     };
     let along = last.trans - first.trans;
-    if !(along.norm() > 0.1) {
+    if along.norm().is_nan() || along.norm() <= 0.1 {
         return Err(not_enough("scan: the flange did not move"));
     }
     let dir = along.normalize();

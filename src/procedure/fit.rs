@@ -191,7 +191,7 @@ pub fn fit_circle(points: &[Vec3]) -> Result<Circle, FitError> {
     let sol = inv * atb;
     let (cx, cy) = (-sol.x / 2.0, -sol.y / 2.0);
     let r2 = cx * cx + cy * cy - sol.z;
-    if !(r2 > 0.0) || !r2.is_finite() {
+    if !r2.is_finite() || r2 <= 0.0 {
         return Err(FitError::Collinear {
             what: WHAT,
             spread_mm: plane.spread_mm,
@@ -253,7 +253,7 @@ impl Line {
     /// The line through two distinct points.
     pub fn through(a: &Vec3, b: &Vec3) -> Result<Self, FitError> {
         let d = b - a;
-        if !(d.norm() > 1e-9) {
+        if d.norm().is_nan() || d.norm() <= 1e-9 {
             return Err(FitError::TooFew {
                 what: "line (the two points coincide)",
                 found: 1,
@@ -282,7 +282,7 @@ pub struct Closest {
 pub fn closest(a: &Line, b: &Line) -> Result<Closest, FitError> {
     let cos = a.dir.dot(&b.dir).clamp(-1.0, 1.0);
     let angle_deg = cos.abs().acos().to_degrees();
-    if !(angle_deg > 1.0) {
+    if angle_deg.is_nan() || angle_deg <= 1.0 {
         return Err(FitError::Parallel { angle_deg });
     }
     let w = a.point - b.point;
@@ -331,7 +331,7 @@ pub fn fit_line2(s: &[f64], r: &[f64]) -> Option<LineFit2> {
         sss += (x - ms) * (x - ms);
         ssr += (x - ms) * (y - mr);
     }
-    if !(sss > 1e-12) {
+    if sss.is_nan() || sss <= 1e-12 {
         return None;
     }
     let b = ssr / sss;
@@ -412,7 +412,7 @@ pub fn two_line_edge(
         });
     };
     let kink = l2.b - l1.b;
-    if !(kink.abs() >= min_kink) {
+    if kink.is_nan() || kink.abs() < min_kink {
         return Err(FitError::NoEdge {
             reason: "the profile has no kink",
         });

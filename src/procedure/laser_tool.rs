@@ -269,7 +269,7 @@ impl Procedure for LaserToolRun {
     fn nom(&mut self, nominal: &Nominal) -> Result<(), ErrorReply> {
         match nominal {
             Nominal::Standoff(mm) if self.stations.is_empty() => {
-                if !(*mm > 0.0) {
+                if mm.is_nan() || *mm <= 0.0 {
                     return Err(ErrorReply::new(405, "standoff must be positive"));
                 }
                 self.standoff_mm = *mm;

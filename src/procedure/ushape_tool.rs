@@ -225,7 +225,7 @@ impl Procedure for UshapeToolRun {
     fn nom(&mut self, nominal: &Nominal) -> Result<(), ErrorReply> {
         match nominal {
             Nominal::Radius(r) if self.loops.is_empty() => {
-                if !(*r > 0.0) {
+                if r.is_nan() || *r <= 0.0 {
                     return Err(ErrorReply::new(405, "radius must be positive"));
                 }
                 self.radius_mm = Some(*r);
