@@ -128,8 +128,8 @@ fn laser_beam_example() {
         "--input",
         &example("laser_beam.csv"),
     ]));
-    let d = [0.04, -0.08, 1.0];
-    let norm = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2] as f64).sqrt();
+    let d: [f64; 3] = [0.04, -0.08, 1.0];
+    let norm = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt();
     let truth_85: Vec<f64> = [35.0, -12.0, 110.0]
         .iter()
         .zip(d)

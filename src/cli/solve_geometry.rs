@@ -184,17 +184,7 @@ pub fn run_three_plane(args: &ThreePlaneArgs) -> Result<(), CliError> {
     let mut nominal: [Vec<Vec3>; 3] = Default::default();
     for row in &rows {
         let face = row.require(0, H, &file)?;
-        let idx = match face {
-            f if f == 0.0 => 0,
-            f if f == 1.0 => 1,
-            f if f == 2.0 => 2,
-            _ => {
-                return Err(CliError::Data(format!(
-                    "{file}:{}: column 'face' must be 0, 1 or 2, found {face}",
-                    row.line
-                )))
-            }
-        };
+        let idx = integer_in(face, &[0, 1, 2], "face", row.line, &file)? as usize;
         let c = |i: usize| row.require(i, H, &file);
         nominal[idx].push(Vec3::new(c(1)?, c(2)?, c(3)?));
         measured[idx].push(Vec3::new(c(4)?, c(5)?, c(6)?));
