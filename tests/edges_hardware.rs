@@ -34,7 +34,10 @@ async fn real_beam_edges_carry_monotonic_kernel_stamps() {
             .expect("edges within 30 s")
             .expect("beams running");
         let age = monotonic_now() - e.stamp;
-        assert!((0..5_000_000_000).contains(&age), "stamp not on CLOCK_MONOTONIC: {age} ns");
+        assert!(
+            (0..5_000_000_000).contains(&age),
+            "stamp not on CLOCK_MONOTONIC: {age} ns"
+        );
         if e.beam == 1 {
             states.push(e.state);
         }

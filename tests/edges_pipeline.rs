@@ -22,14 +22,21 @@ fn cfg(debounce_us: f64) -> BeamsConfig {
 fn raw(line: u32, rising: bool, stamp: i64) -> RawEdge {
     RawEdge {
         line,
-        kind: if rising { EdgeKind::Rising } else { EdgeKind::Falling },
+        kind: if rising {
+            EdgeKind::Rising
+        } else {
+            EdgeKind::Falling
+        },
         stamp,
     }
 }
 
 async fn collect(mut rx: mpsc::Receiver<EdgeEvent>) -> Vec<EdgeEvent> {
     let mut out = Vec::new();
-    while let Some(e) = tokio::time::timeout(WAIT, rx.recv()).await.expect("pipeline ends") {
+    while let Some(e) = tokio::time::timeout(WAIT, rx.recv())
+        .await
+        .expect("pipeline ends")
+    {
         out.push(e);
     }
     out
@@ -68,7 +75,10 @@ async fn a_pending_edge_is_released_without_a_following_edge() {
     let _task = spawn_edge_pipeline(source, &cfg(1_000.0), tx);
     feed.send(raw(5, false, 7 * MS)).await.unwrap();
     // The source stays open: the debounce timer must release it.
-    let e = tokio::time::timeout(WAIT, rx.recv()).await.unwrap().unwrap();
+    let e = tokio::time::timeout(WAIT, rx.recv())
+        .await
+        .unwrap()
+        .unwrap();
     assert_eq!((e.beam, e.state), (1, BeamState::Blocked));
     drop(feed);
 }

@@ -86,7 +86,11 @@ async fn continuous_mode_survives_nak_bad_bcc_noise_partial_frames_and_hangup() 
     master.write_all(&f[3..]).await.unwrap();
     master.write_all(&codec.ack_frame(0)).await.unwrap();
     let r = recv(&mut rx).await;
-    assert_eq!(r.value, Reading::Valid(85.0), "the stale half-frame must not decode");
+    assert_eq!(
+        r.value,
+        Reading::Valid(85.0),
+        "the stale half-frame must not decode"
+    );
 
     // Hang-up: the sensor side goes away; the task keeps trying, then stops with rx.
     drop(master);
@@ -162,7 +166,11 @@ async fn polled_mode_requests_one_reply_at_a_time() {
     let clock = VirtualClock::new(50_000_000);
     let cfg = config(&path, LaserMode::Polled);
     let codec = cfg.codec().unwrap();
-    let replies = vec![codec.ack_frame(10), codec.nak_frame(5), codec.ack_frame(i16::MAX)];
+    let replies = vec![
+        codec.ack_frame(10),
+        codec.nak_frame(5),
+        codec.ack_frame(i16::MAX),
+    ];
     tokio::spawn(answer_requests(master, codec, replies));
     let (tx, mut rx) = mpsc::channel(8);
     let task = spawn_laser(cfg, clock, tx);
@@ -183,7 +191,11 @@ async fn poll_once_records_raw_bytes_and_times_out() {
         ..config(&path, LaserMode::Polled)
     };
     let codec = cfg.codec().unwrap();
-    tokio::spawn(answer_requests(master, codec.clone(), vec![codec.ack_frame(-1)]));
+    tokio::spawn(answer_requests(
+        master,
+        codec.clone(),
+        vec![codec.ack_frame(-1)],
+    ));
     let mut port = open_port(&cfg).unwrap();
     let clock: Arc<dyn Clock> = VirtualClock::new(7);
     let mut raw = RawLog::default();

@@ -74,7 +74,9 @@ pub fn estimate_residual_delay(
     let sse: f64 = forward
         .iter()
         .zip(backward)
-        .map(|(f, b)| ((f.position - b.position) - (f.velocity - b.velocity) * delta_s).norm_squared())
+        .map(|(f, b)| {
+            ((f.position - b.position) - (f.velocity - b.velocity) * delta_s).norm_squared()
+        })
         .sum();
     let n = forward.len();
     let dof = (3 * n).saturating_sub(1);
@@ -100,7 +102,11 @@ mod tests {
 
     /// A circle of beam crossings run clockwise then counter-clockwise at `speed`, seen
     /// `delay_s` late with `noise_mm` position noise.
-    fn passes(delay_s: f64, speed: f64, noise_mm: f64) -> (Vec<PassObservation>, Vec<PassObservation>) {
+    fn passes(
+        delay_s: f64,
+        speed: f64,
+        noise_mm: f64,
+    ) -> (Vec<PassObservation>, Vec<PassObservation>) {
         let mut rng = ChaCha8Rng::seed_from_u64(9);
         let noise = Normal::new(0.0, noise_mm).unwrap();
         let r = 20.0;
@@ -148,7 +154,10 @@ mod tests {
             estimate_residual_delay(&f, &b[..3]),
             Err(AlignError::PassMismatch { .. })
         ));
-        assert!(matches!(estimate_residual_delay(&[], &[]), Err(AlignError::NoPairs)));
+        assert!(matches!(
+            estimate_residual_delay(&[], &[]),
+            Err(AlignError::NoPairs)
+        ));
         let mut g = f.clone();
         g[2].position.x = f64::NAN;
         assert!(matches!(

@@ -239,6 +239,9 @@ mod tests {
     fn linear_cuts_chords_on_a_fast_loop_cubic_does_not() {
         let lin = worst_circle_error(Interpolation::Linear, 500.0, 50.0);
         let cub = worst_circle_error(Interpolation::Cubic, 500.0, 50.0);
+        let slow = worst_circle_error(Interpolation::Cubic, 60.0, 50.0);
+        // Quoted in docs/sensors.md.
+        eprintln!("20 mm loop, 50 Hz: linear {lin:.4} mm, cubic {cub:.5} mm at 500 mm/s; cubic {slow:.2e} mm at 60 mm/s");
         // Sagitta r(1 − cos(θ/2)) with θ = 0.5 rad: 0.62 mm.
         assert!((lin - 0.62).abs() < 0.01, "linear {lin}");
         assert!(cub < 0.006, "cubic {cub}");
@@ -277,7 +280,10 @@ mod tests {
         assert_eq!(bracket(&times, f64::NAN, 20.0), Bracket::Outside);
         assert_eq!(bracket(&times, 50.0, 100.0), Bracket::Inside { i: 1 });
         assert_eq!(bracket(&times, 0.0, 20.0), Bracket::Inside { i: 0 });
-        assert_eq!(bracket(&times, 20.0, 20.0), Bracket::Gap { i: 1, width: 40.0 });
+        assert_eq!(
+            bracket(&times, 20.0, 20.0),
+            Bracket::Gap { i: 1, width: 40.0 }
+        );
         assert_eq!(bracket(&[], 0.0, 1.0), Bracket::Outside);
     }
 

@@ -58,9 +58,17 @@ impl AlignConfig {
     /// Checks the values; the error names the key.
     pub fn validate(&self) -> Result<(), AlignError> {
         let checks = [
-            ("link_delay_ms", self.link_delay_ms, self.link_delay_ms >= 0.0),
+            (
+                "link_delay_ms",
+                self.link_delay_ms,
+                self.link_delay_ms >= 0.0,
+            ),
             ("max_gap_ms", self.max_gap_ms, self.max_gap_ms > 0.0),
-            ("offset_window_s", self.offset_window_s, self.offset_window_s > 0.0),
+            (
+                "offset_window_s",
+                self.offset_window_s,
+                self.offset_window_s > 0.0,
+            ),
         ];
         for (key, value, ok) in checks {
             if !(ok && value.is_finite()) {
@@ -97,7 +105,9 @@ pub enum AlignError {
         index: usize,
     },
     /// A pose sample's controller time does not increase.
-    #[error("pose sample at controller time {ctrl_ms} ms is not after the previous one ({last_ms} ms)")]
+    #[error(
+        "pose sample at controller time {ctrl_ms} ms is not after the previous one ({last_ms} ms)"
+    )]
     NotIncreasing {
         /// Its (unwrapped) controller time, ms.
         ctrl_ms: f64,
@@ -123,7 +133,9 @@ pub enum AlignError {
         last: Nanos,
     },
     /// The stamp falls in a gap between samples longer than `max_gap_ms`.
-    #[error("stamp {stamp} ns falls in a {gap_ms:.1} ms gap between pose samples (max {max_ms} ms)")]
+    #[error(
+        "stamp {stamp} ns falls in a {gap_ms:.1} ms gap between pose samples (max {max_ms} ms)"
+    )]
     Gap {
         /// The stamp asked for.
         stamp: Nanos,
@@ -277,10 +289,14 @@ impl Aligner {
     pub fn pose_at(&self, stamp: Nanos) -> Result<Pose, AlignError> {
         let c = self.ctrl_of_stamp(stamp)?;
         match bracket(&self.samples, c, self.cfg.max_gap_ms) {
-            Bracket::Inside { i } => {
-                pose_in_interval(&self.samples, i, c, self.cfg.interpolation, self.cfg.max_gap_ms)
-                    .ok_or_else(|| self.outside(stamp))
-            }
+            Bracket::Inside { i } => pose_in_interval(
+                &self.samples,
+                i,
+                c,
+                self.cfg.interpolation,
+                self.cfg.max_gap_ms,
+            )
+            .ok_or_else(|| self.outside(stamp)),
             Bracket::Gap { width, .. } => Err(AlignError::Gap {
                 stamp,
                 gap_ms: width,
@@ -385,7 +401,8 @@ mod tests {
             let raw = c_unwrapped % CTRL_WRAP_MS;
             let jitter = -2.0 * (1.0 - rng.gen::<f64>()).ln();
             let recv = from_ms(true_local_ms(c_unwrapped) + 7.0 + jitter);
-            a.push_sample(raw, recv, circle_pose(c_unwrapped / 1e3)).unwrap();
+            a.push_sample(raw, recv, circle_pose(c_unwrapped / 1e3))
+                .unwrap();
         }
     }
 
@@ -429,12 +446,21 @@ mod tests {
     #[test]
     fn refuses_outside_the_span_and_across_gaps() {
         let mut a = Aligner::new(&AlignConfig::default());
-        assert!(matches!(a.pose_at(0), Err(AlignError::NoOffset { have: 0, need: 10 })));
+        assert!(matches!(
+            a.pose_at(0),
+            Err(AlignError::NoOffset { have: 0, need: 10 })
+        ));
         feed(&mut a, 1_000.0, 100, 3);
         let before = from_ms(true_local_ms(500.0));
-        assert!(matches!(a.pose_at(before), Err(AlignError::OutsideSpan { .. })));
+        assert!(matches!(
+            a.pose_at(before),
+            Err(AlignError::OutsideSpan { .. })
+        ));
         let after = from_ms(true_local_ms(10_000.0));
-        assert!(matches!(a.pose_at(after), Err(AlignError::OutsideSpan { .. })));
+        assert!(matches!(
+            a.pose_at(after),
+            Err(AlignError::OutsideSpan { .. })
+        ));
         // A 200 ms hole in the stream.
         let last = a.samples().last().unwrap().ctrl_ms;
         let recv = from_ms(true_local_ms(last + 200.0) + 7.0);
@@ -489,7 +515,10 @@ mod tests {
         };
         assert!(matches!(
             bad.validate(),
-            Err(AlignError::BadConfig { key: "max_gap_ms", .. })
+            Err(AlignError::BadConfig {
+                key: "max_gap_ms",
+                ..
+            })
         ));
         let cfg: AlignConfig = toml::from_str("interpolation = \"linear\"").unwrap();
         assert_eq!(cfg.interpolation, Interpolation::Linear);

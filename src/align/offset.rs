@@ -87,7 +87,7 @@ pub fn fit_lower_envelope(points: &[(f64, f64)]) -> Option<OffsetEstimate> {
             [a, b] if a.0 <= mean_x && mean_x <= b.0 && b.0 > a.0 => Some((*a, *b)),
             _ => None,
         })
-        .or_else(|| match hull.as_slice() {
+        .or(match hull.as_slice() {
             [a, .., b] => Some((*a, *b)),
             _ => None,
         })?;

@@ -2,8 +2,8 @@
 //! Each reading or edge is one line on stdout (JSON with `--json`).
 
 use super::CliError;
-use crate::sensor::{EdgeEvent, LaserReading, Reading};
 use crate::sensor::edges::Polarity;
+use crate::sensor::{EdgeEvent, LaserReading, Reading};
 use crate::shell::clock::{Clock, MonotonicClock};
 use crate::shell::gpio::{BeamSource, BeamsConfig};
 use crate::shell::serial::{open_port, poll_once, LaserConfig, LaserError, LaserMode, RawLog};
@@ -162,7 +162,9 @@ fn start_beams(
 /// Runs `probe beams`: prints each edge as JSON, flagging sequence gaps on stderr.
 pub fn run_probe_beams(args: &ProbeBeamsArgs) -> Result<(), CliError> {
     let [l1, l2] = args.lines.as_slice() else {
-        return Err(CliError::Usage("--lines takes two offsets, e.g. 17,27".into()));
+        return Err(CliError::Usage(
+            "--lines takes two offsets, e.g. 17,27".into(),
+        ));
     };
     let cfg = BeamsConfig {
         source: BeamSource::Gpio,
@@ -237,6 +239,9 @@ mod tests {
             raw: None,
             timeout_ms: 10.0,
         };
-        assert_eq!(run(&args).unwrap_err().exit_code(), super::super::EXIT_USAGE);
+        assert_eq!(
+            run(&args).unwrap_err().exit_code(),
+            super::super::EXIT_USAGE
+        );
     }
 }

@@ -334,7 +334,11 @@ mod tests {
             ],
         );
         assert!(out.notes.is_empty());
-        let states: Vec<_> = out.events.iter().map(|e| (e.beam, e.state, e.seq)).collect();
+        let states: Vec<_> = out
+            .events
+            .iter()
+            .map(|e| (e.beam, e.state, e.seq))
+            .collect();
         assert_eq!(
             states,
             vec![
@@ -377,7 +381,10 @@ mod tests {
     #[test]
     fn pending_edge_is_released_after_the_window() {
         let mut f = EdgeFilter::new(cfg(MS));
-        assert!(f.push(edge(17, EdgeKind::Falling, 10 * MS)).events.is_empty());
+        assert!(f
+            .push(edge(17, EdgeKind::Falling, 10 * MS))
+            .events
+            .is_empty());
         assert_eq!(f.next_due(), Some(11 * MS));
         assert!(f.release_until(10 * MS + 500_000).events.is_empty());
         assert_eq!(f.release_until(11 * MS).events.len(), 1);

@@ -364,7 +364,10 @@ mod tests {
         let c = codec();
         assert_eq!(c.reading_of_count(i16::MIN), Reading::NoTarget);
         assert_eq!(c.reading_of_count(i16::MAX), Reading::OutOfRange);
-        assert_eq!(c.reply_frame(Reading::NoTarget), Some(c.ack_frame(i16::MIN)));
+        assert_eq!(
+            c.reply_frame(Reading::NoTarget),
+            Some(c.ack_frame(i16::MIN))
+        );
         assert_eq!(c.count_of_distance(1e9), None);
     }
 

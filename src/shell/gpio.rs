@@ -170,7 +170,11 @@ fn log_notes(notes: &[FilterNote]) {
     for note in notes {
         match note {
             FilterNote::Bounce { beam, width } => {
-                tracing::debug!(beam, width_ns = width, "beam: pulse shorter than debounce dropped")
+                tracing::debug!(
+                    beam,
+                    width_ns = width,
+                    "beam: pulse shorter than debounce dropped"
+                )
             }
             FilterNote::UnknownLine { line } => {
                 tracing::warn!(line, "beam: edge on an unconfigured line dropped")
@@ -442,12 +446,20 @@ mod tests {
             lines: [4, 4],
             ..BeamsConfig::default()
         };
-        assert!(same.validate().unwrap_err().to_string().contains("beams.lines"));
+        assert!(same
+            .validate()
+            .unwrap_err()
+            .to_string()
+            .contains("beams.lines"));
         let neg = BeamsConfig {
             debounce_us: -1.0,
             ..BeamsConfig::default()
         };
-        assert!(neg.validate().unwrap_err().to_string().contains("debounce_us"));
+        assert!(neg
+            .validate()
+            .unwrap_err()
+            .to_string()
+            .contains("debounce_us"));
     }
 
     #[tokio::test]

@@ -310,7 +310,12 @@ fn drain_readings(codec: &dyn LaserCodec, buf: &mut BytesMut, port: &str) -> Vec
                 out.push(reading);
             }
             Decoded::Skipped { bytes, reason } => {
-                tracing::warn!(port, bytes, ?reason, "laser: dropped bytes while resynchronising");
+                tracing::warn!(
+                    port,
+                    bytes,
+                    ?reason,
+                    "laser: dropped bytes while resynchronising"
+                );
             }
         }
     }
@@ -351,7 +356,10 @@ pub async fn poll_once(
                 });
             }
             buf.extend_from_slice(bytes);
-            if let Some(value) = drain_readings(codec, &mut buf, &cfg.port).into_iter().next() {
+            if let Some(value) = drain_readings(codec, &mut buf, &cfg.port)
+                .into_iter()
+                .next()
+            {
                 return Ok(LaserReading {
                     stamp: now.saturating_sub(cfg.stamp_correction()),
                     value,
@@ -400,7 +408,9 @@ async fn run_polled(
             Err(e @ LaserError::Timeout { .. }) => {
                 // A late reply must not be taken for the next request's.
                 tracing::warn!(error = %e, "laser poll; flushing input");
-                if let Err(e) = tokio_serial::SerialPort::clear(port, tokio_serial::ClearBuffer::Input) {
+                if let Err(e) =
+                    tokio_serial::SerialPort::clear(port, tokio_serial::ClearBuffer::Input)
+                {
                     tracing::warn!(error = %e, "laser: cannot flush input");
                 }
             }
@@ -489,7 +499,9 @@ pub fn spawn_laser(
                         SessionEnd::Failed(e) => tracing::warn!(error = %e, "laser session ended"),
                     }
                 }
-                Err(e) => tracing::warn!(error = %e, retry_ms = backoff.as_millis() as u64, "laser port"),
+                Err(e) => {
+                    tracing::warn!(error = %e, retry_ms = backoff.as_millis() as u64, "laser port")
+                }
             }
             tokio::select! {
                 _ = tx.closed() => return,
@@ -529,16 +541,43 @@ mod tests {
     #[test]
     fn bad_values_name_their_key() {
         let cases: [(&str, LaserConfig); 4] = [
-            ("data_bits", LaserConfig { data_bits: 9, ..LaserConfig::default() }),
-            ("poll_period_ms", LaserConfig { poll_period_ms: 0.0, ..LaserConfig::default() }),
-            ("response_time_ms", LaserConfig { response_time_ms: f64::NAN, ..LaserConfig::default() }),
-            ("baud", LaserConfig { baud: 0, ..LaserConfig::default() }),
+            (
+                "data_bits",
+                LaserConfig {
+                    data_bits: 9,
+                    ..LaserConfig::default()
+                },
+            ),
+            (
+                "poll_period_ms",
+                LaserConfig {
+                    poll_period_ms: 0.0,
+                    ..LaserConfig::default()
+                },
+            ),
+            (
+                "response_time_ms",
+                LaserConfig {
+                    response_time_ms: f64::NAN,
+                    ..LaserConfig::default()
+                },
+            ),
+            (
+                "baud",
+                LaserConfig {
+                    baud: 0,
+                    ..LaserConfig::default()
+                },
+            ),
         ];
         for (key, cfg) in cases {
             let e = cfg.validate().unwrap_err();
             assert!(e.to_string().contains(key), "{e}");
         }
-        let scale = LaserConfig { scale_mm_per_count: 0.0, ..LaserConfig::default() };
+        let scale = LaserConfig {
+            scale_mm_per_count: 0.0,
+            ..LaserConfig::default()
+        };
         assert!(matches!(scale.validate(), Err(LaserError::Codec(_))));
     }
 
