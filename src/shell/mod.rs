@@ -5,5 +5,7 @@ pub mod clock;
 pub mod daemon;
 pub mod gpio;
 pub mod link;
+pub mod logging;
+pub mod notify;
 pub mod serial;
 pub mod storage;
