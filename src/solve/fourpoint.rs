@@ -280,8 +280,7 @@ pub fn fisher_information(
     validate_config(cfg)?;
     let poses = Prepared::new(flange)?;
     let all: Vec<usize> = (0..poses.len()).collect();
-    let (normal, _) = weighted_normal(&poses, &all, tcp, cfg)?;
-    Ok(normal)
+    Ok(weighted_normal(&poses, &all, tcp, cfg)?.normal)
 }
 
 /// The Cramér–Rao bound on the TCP covariance (mm², in E) for these poses, true TCP and
@@ -420,6 +419,8 @@ struct Fit {
     observability: Vec3,
     iterations: usize,
     variance_factor: f64,
+    /// The a-priori `N⁻¹` of the weighted fit (None for the linear methods).
+    information_inverse: Option<Matrix6<f64>>,
 }
 
 /// Symmetric 3×3 eigen-decomposition, ascending, or `None` on non-finite input.
@@ -556,6 +557,7 @@ fn linear_fit_from_tcp(poses: &Prepared, used: &[usize], tcp: Vec3, eigen: Vec3)
         observability: eigen,
         iterations: 0,
         variance_factor: 1.0,
+        information_inverse: None,
     }
 }
 
@@ -597,17 +599,19 @@ fn weighted_normal(
     used: &[usize],
     tcp: &Vec3,
     cfg: &FourPointConfig,
-) -> Result<(Matrix6<f64>, Vector6<f64>), FourPointError> {
+) -> Result<Normal, FourPointError> {
     let mut normal = Matrix6::zeros();
     let mut rhs = Vector6::zeros();
+    let mut weights = Vec::with_capacity(used.len());
     for &i in used {
         let r = &poses.rot[i];
-        let w = residual_covariance(r, tcp, cfg)
-            .cholesky()
-            .ok_or(FourPointError::Numerical {
-                stage: "residual covariance",
-            })?
-            .inverse();
+        let w =
+            residual_covariance(r, tcp, cfg)
+                .try_inverse()
+                .ok_or(FourPointError::Numerical {
+                    stage: "residual covariance",
+                })?;
+        weights.push(w);
         let rtw = r.transpose() * w;
         let p = &poses.pos[i];
         let mut tl = normal.fixed_view_mut::<3, 3>(0, 0);
@@ -628,7 +632,18 @@ fn weighted_normal(
             stage: "weighted normal equations",
         });
     }
-    Ok((normal, rhs))
+    Ok(Normal {
+        normal,
+        rhs,
+        weights,
+    })
+}
+
+/// The weighted normal equations and the weights `Wᵢ = Cᵢ⁻¹` (in `used` order).
+struct Normal {
+    normal: Matrix6<f64>,
+    rhs: Vector6<f64>,
+    weights: Vec<Mat3>,
 }
 
 /// Gauss–Newton (re-weighted GLS) over `used`, starting at `start`.
@@ -638,48 +653,44 @@ fn refine(
     start: &Fit,
     cfg: &FourPointConfig,
 ) -> Result<Fit, FourPointError> {
-    let mut tcp = start.tcp;
-    let mut last_step = f64::INFINITY;
-    let mut iterations = 0;
-    let mut solution = None;
-    let mut tolerance = CONVERGENCE_MM;
-    while iterations < cfg.max_iterations.max(1) {
-        iterations += 1;
-        let (normal, rhs) = weighted_normal(poses, used, &tcp, cfg)?;
-        let chol = normal.cholesky().ok_or(FourPointError::Numerical {
-            stage: "weighted normal equations",
-        })?;
-        let x = chol.solve(&rhs);
-        let inv = chol.inverse();
-        let new_tcp = Vec3::new(x[0], x[1], x[2]);
-        last_step = (new_tcp - tcp).norm();
-        tcp = new_tcp;
-        tolerance = convergence_tolerance(&inv);
-        solution = Some((x, inv));
-        if last_step < tolerance || cfg.sigma_orientation_deg == 0.0 {
-            break;
-        }
-    }
-    let Some((x, inv)) = solution else {
-        return Err(FourPointError::Numerical {
-            stage: "refinement",
-        });
+    let numerical = || FourPointError::Numerical {
+        stage: "weighted normal equations",
     };
-    if last_step >= tolerance && cfg.sigma_orientation_deg != 0.0 {
-        return Err(FourPointError::NotConverged {
-            iterations,
-            last_step_mm: last_step,
-        });
-    }
+    let mut tcp = start.tcp;
+    let mut iterations = 0;
+    let mut tolerance = None;
+    let (x, chol, weights) = loop {
+        iterations += 1;
+        let Normal {
+            normal,
+            rhs,
+            weights,
+        } = weighted_normal(poses, used, &tcp, cfg)?;
+        let chol = normal.cholesky().ok_or_else(numerical)?;
+        let x = chol.solve(&rhs);
+        let new_tcp = Vec3::new(x[0], x[1], x[2]);
+        let step = (new_tcp - tcp).norm();
+        tcp = new_tcp;
+        // The weights change little between iterations, so the first one sets the scale.
+        let tol = *tolerance.get_or_insert_with(|| convergence_tolerance(&chol.inverse()));
+        if step < tol || cfg.sigma_orientation_deg == 0.0 {
+            break (x, chol, weights);
+        }
+        if iterations >= cfg.max_iterations.max(1) {
+            return Err(FourPointError::NotConverged {
+                iterations,
+                last_step_mm: step,
+            });
+        }
+    };
     let fixed_point = Vec3::new(x[3], x[4], x[5]);
+    // χ² with the last iteration's weights (evaluated within 1e-4σ of the answer).
     let chi2: f64 = used
         .iter()
-        .map(|&i| {
+        .zip(&weights)
+        .map(|(&i, w)| {
             let r = poses.rot[i] * tcp + poses.pos[i] - fixed_point;
-            let c = residual_covariance(&poses.rot[i], &tcp, cfg);
-            c.cholesky()
-                .map(|ch| r.dot(&ch.solve(&r)))
-                .unwrap_or(f64::NAN)
+            r.dot(&(w * r))
         })
         .sum();
     let dof = 3.0 * used.len() as f64 - 6.0;
@@ -689,13 +700,15 @@ fn refine(
             stage: "weighted residuals",
         });
     }
+    let information_inverse = chol.inverse();
     Ok(Fit {
         tcp,
         fixed_point,
-        covariance: inv * variance_factor,
+        covariance: information_inverse * variance_factor,
         observability: start.observability,
         iterations,
         variance_factor,
+        information_inverse: Some(information_inverse),
     })
 }
 
@@ -746,25 +759,27 @@ fn deleted_residuals(
     fit: &Fit,
     cfg: &FourPointConfig,
 ) -> Result<Vec<f64>, FourPointError> {
-    let (normal, _) = weighted_normal(poses, used, &fit.tcp, cfg)?;
-    let inv = normal
-        .cholesky()
-        .ok_or(FourPointError::Numerical {
-            stage: "outlier test",
-        })?
-        .inverse();
+    let inv = match fit.information_inverse {
+        Some(inv) => inv,
+        None => weighted_normal(poses, used, &fit.tcp, cfg)?
+            .normal
+            .cholesky()
+            .ok_or(FourPointError::Numerical {
+                stage: "outlier test",
+            })?
+            .inverse(),
+    };
+    let a: Mat3 = inv.fixed_view::<3, 3>(0, 0).into_owned();
+    let b: Mat3 = inv.fixed_view::<3, 3>(0, 3).into_owned();
+    let d: Mat3 = inv.fixed_view::<3, 3>(3, 3).into_owned();
     let mut out = Vec::with_capacity(used.len());
     for &i in used {
         let r = &poses.rot[i];
         let e = r * fit.tcp + poses.pos[i] - fit.fixed_point;
-        let c = residual_covariance(r, &fit.tcp, cfg);
-        // Prediction-error covariance of pose i from the others: C + J N⁻¹ Jᵀ scaled by
-        // 1/(1 − h) in whitened form; equivalently C − J N⁻¹ Jᵀ for the in-sample residual.
-        let mut j = nalgebra::Matrix3x6::<f64>::zeros();
-        j.fixed_view_mut::<3, 3>(0, 0).copy_from(r);
-        j.fixed_view_mut::<3, 3>(0, 3)
-            .copy_from(&(-Mat3::identity()));
-        let residual_cov = c - j * inv * j.transpose();
+        // In-sample residual covariance C − J N⁻¹ Jᵀ, J = [R | −I]; for a known noise
+        // scale eᵀ(C − JN⁻¹Jᵀ)⁻¹e equals the deleted (leave-one-out) prediction test.
+        let leverage = r * a * r.transpose() - r * b - b.transpose() * r.transpose() + d;
+        let residual_cov = residual_covariance(r, &fit.tcp, cfg) - leverage;
         let score = residual_cov
             .cholesky()
             .map(|ch| e.dot(&ch.solve(&e)).max(0.0).sqrt())
