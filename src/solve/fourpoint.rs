@@ -200,8 +200,12 @@ pub enum FourPointError {
 pub const MIN_POSES: usize = 3;
 /// Poses needed before outlier detection runs.
 pub const MIN_POSES_FOR_OUTLIER: usize = 5;
-/// Gauss–Newton stops when the TCP moves less than this, mm.
+/// Gauss–Newton stops when the TCP moves less than this, mm, or less than
+/// [`CONVERGENCE_OF_SIGMA`] of its smallest predicted 1σ, whichever is larger.
 const CONVERGENCE_MM: f64 = 1e-9;
+/// With near-exact directions (no position noise) the re-weighting cycles at ~1e-7 mm;
+/// a step of 1e-4σ is far below anything the answer can resolve.
+const CONVERGENCE_OF_SIGMA: f64 = 1e-4;
 
 /// The weighted estimator: one-step least squares, then Gauss–Newton under `cfg`'s noise
 /// model, then (n ≥ 5) outlier rejection. With `sigma_orientation_deg == 0` the weights
@@ -276,8 +280,7 @@ pub fn fisher_information(
     validate_config(cfg)?;
     let poses = Prepared::new(flange)?;
     let all: Vec<usize> = (0..poses.len()).collect();
-    let (normal, _) = weighted_normal(&poses, &all, tcp, cfg)?;
-    Ok(normal)
+    Ok(weighted_normal(&poses, &all, tcp, cfg)?.normal)
 }
 
 /// The Cramér–Rao bound on the TCP covariance (mm², in E) for these poses, true TCP and
@@ -416,6 +419,8 @@ struct Fit {
     observability: Vec3,
     iterations: usize,
     variance_factor: f64,
+    /// The a-priori `N⁻¹` of the weighted fit (None for the linear methods).
+    information_inverse: Option<Matrix6<f64>>,
 }
 
 /// Symmetric 3×3 eigen-decomposition, ascending, or `None` on non-finite input.
@@ -552,6 +557,7 @@ fn linear_fit_from_tcp(poses: &Prepared, used: &[usize], tcp: Vec3, eigen: Vec3)
         observability: eigen,
         iterations: 0,
         variance_factor: 1.0,
+        information_inverse: None,
     }
 }
 
@@ -593,17 +599,19 @@ fn weighted_normal(
     used: &[usize],
     tcp: &Vec3,
     cfg: &FourPointConfig,
-) -> Result<(Matrix6<f64>, Vector6<f64>), FourPointError> {
+) -> Result<Normal, FourPointError> {
     let mut normal = Matrix6::zeros();
     let mut rhs = Vector6::zeros();
+    let mut weights = Vec::with_capacity(used.len());
     for &i in used {
         let r = &poses.rot[i];
-        let w = residual_covariance(r, tcp, cfg)
-            .cholesky()
-            .ok_or(FourPointError::Numerical {
-                stage: "residual covariance",
-            })?
-            .inverse();
+        let w =
+            residual_covariance(r, tcp, cfg)
+                .try_inverse()
+                .ok_or(FourPointError::Numerical {
+                    stage: "residual covariance",
+                })?;
+        weights.push(w);
         let rtw = r.transpose() * w;
         let p = &poses.pos[i];
         let mut tl = normal.fixed_view_mut::<3, 3>(0, 0);
@@ -624,7 +632,18 @@ fn weighted_normal(
             stage: "weighted normal equations",
         });
     }
-    Ok((normal, rhs))
+    Ok(Normal {
+        normal,
+        rhs,
+        weights,
+    })
+}
+
+/// The weighted normal equations and the weights `Wᵢ = Cᵢ⁻¹` (in `used` order).
+struct Normal {
+    normal: Matrix6<f64>,
+    rhs: Vector6<f64>,
+    weights: Vec<Mat3>,
 }
 
 /// Gauss–Newton (re-weighted GLS) over `used`, starting at `start`.
@@ -634,45 +653,44 @@ fn refine(
     start: &Fit,
     cfg: &FourPointConfig,
 ) -> Result<Fit, FourPointError> {
+    let numerical = || FourPointError::Numerical {
+        stage: "weighted normal equations",
+    };
     let mut tcp = start.tcp;
-    let mut last_step = f64::INFINITY;
     let mut iterations = 0;
-    let mut solution = None;
-    while iterations < cfg.max_iterations.max(1) {
+    let mut tolerance = None;
+    let (x, chol, weights) = loop {
         iterations += 1;
-        let (normal, rhs) = weighted_normal(poses, used, &tcp, cfg)?;
-        let chol = normal.cholesky().ok_or(FourPointError::Numerical {
-            stage: "weighted normal equations",
-        })?;
+        let Normal {
+            normal,
+            rhs,
+            weights,
+        } = weighted_normal(poses, used, &tcp, cfg)?;
+        let chol = normal.cholesky().ok_or_else(numerical)?;
         let x = chol.solve(&rhs);
         let new_tcp = Vec3::new(x[0], x[1], x[2]);
-        last_step = (new_tcp - tcp).norm();
+        let step = (new_tcp - tcp).norm();
         tcp = new_tcp;
-        solution = Some((x, chol.inverse()));
-        if last_step < CONVERGENCE_MM || cfg.sigma_orientation_deg == 0.0 {
-            break;
+        // The weights change little between iterations, so the first one sets the scale.
+        let tol = *tolerance.get_or_insert_with(|| convergence_tolerance(&chol.inverse()));
+        if step < tol || cfg.sigma_orientation_deg == 0.0 {
+            break (x, chol, weights);
         }
-    }
-    let Some((x, inv)) = solution else {
-        return Err(FourPointError::Numerical {
-            stage: "refinement",
-        });
+        if iterations >= cfg.max_iterations.max(1) {
+            return Err(FourPointError::NotConverged {
+                iterations,
+                last_step_mm: step,
+            });
+        }
     };
-    if last_step >= CONVERGENCE_MM && cfg.sigma_orientation_deg != 0.0 {
-        return Err(FourPointError::NotConverged {
-            iterations,
-            last_step_mm: last_step,
-        });
-    }
     let fixed_point = Vec3::new(x[3], x[4], x[5]);
+    // χ² with the last iteration's weights (evaluated within 1e-4σ of the answer).
     let chi2: f64 = used
         .iter()
-        .map(|&i| {
+        .zip(&weights)
+        .map(|(&i, w)| {
             let r = poses.rot[i] * tcp + poses.pos[i] - fixed_point;
-            let c = residual_covariance(&poses.rot[i], &tcp, cfg);
-            c.cholesky()
-                .map(|ch| r.dot(&ch.solve(&r)))
-                .unwrap_or(f64::NAN)
+            r.dot(&(w * r))
         })
         .sum();
     let dof = 3.0 * used.len() as f64 - 6.0;
@@ -682,14 +700,21 @@ fn refine(
             stage: "weighted residuals",
         });
     }
+    let information_inverse = chol.inverse();
     Ok(Fit {
         tcp,
         fixed_point,
-        covariance: inv * variance_factor,
+        covariance: information_inverse * variance_factor,
         observability: start.observability,
         iterations,
         variance_factor,
+        information_inverse: Some(information_inverse),
     })
+}
+
+fn convergence_tolerance(inv: &Matrix6<f64>) -> f64 {
+    let smallest = (0..3).map(|k| inv[(k, k)]).fold(f64::INFINITY, f64::min);
+    (CONVERGENCE_OF_SIGMA * smallest.max(0.0).sqrt()).max(CONVERGENCE_MM)
 }
 
 /// Tests each pose of `fit` by its studentised deleted residual. If the worst exceeds
@@ -734,25 +759,27 @@ fn deleted_residuals(
     fit: &Fit,
     cfg: &FourPointConfig,
 ) -> Result<Vec<f64>, FourPointError> {
-    let (normal, _) = weighted_normal(poses, used, &fit.tcp, cfg)?;
-    let inv = normal
-        .cholesky()
-        .ok_or(FourPointError::Numerical {
-            stage: "outlier test",
-        })?
-        .inverse();
+    let inv = match fit.information_inverse {
+        Some(inv) => inv,
+        None => weighted_normal(poses, used, &fit.tcp, cfg)?
+            .normal
+            .cholesky()
+            .ok_or(FourPointError::Numerical {
+                stage: "outlier test",
+            })?
+            .inverse(),
+    };
+    let a: Mat3 = inv.fixed_view::<3, 3>(0, 0).into_owned();
+    let b: Mat3 = inv.fixed_view::<3, 3>(0, 3).into_owned();
+    let d: Mat3 = inv.fixed_view::<3, 3>(3, 3).into_owned();
     let mut out = Vec::with_capacity(used.len());
     for &i in used {
         let r = &poses.rot[i];
         let e = r * fit.tcp + poses.pos[i] - fit.fixed_point;
-        let c = residual_covariance(r, &fit.tcp, cfg);
-        // Prediction-error covariance of pose i from the others: C + J N⁻¹ Jᵀ scaled by
-        // 1/(1 − h) in whitened form; equivalently C − J N⁻¹ Jᵀ for the in-sample residual.
-        let mut j = nalgebra::Matrix3x6::<f64>::zeros();
-        j.fixed_view_mut::<3, 3>(0, 0).copy_from(r);
-        j.fixed_view_mut::<3, 3>(0, 3)
-            .copy_from(&(-Mat3::identity()));
-        let residual_cov = c - j * inv * j.transpose();
+        // In-sample residual covariance C − J N⁻¹ Jᵀ, J = [R | −I]; for a known noise
+        // scale eᵀ(C − JN⁻¹Jᵀ)⁻¹e equals the deleted (leave-one-out) prediction test.
+        let leverage = r * a * r.transpose() - r * b - b.transpose() * r.transpose() + d;
+        let residual_cov = residual_covariance(r, &fit.tcp, cfg) - leverage;
         let score = residual_cov
             .cholesky()
             .map(|ch| e.dot(&ch.solve(&e)).max(0.0).sqrt())
@@ -1032,6 +1059,88 @@ mod tests {
         let cov = position_noise_covariance(&rots, 1e-3).unwrap();
         let rms = cov.trace().sqrt();
         assert!((rms - 2.21).abs() < 0.01, "rms {rms}");
+    }
+
+    /// The report's noise (5.1.4): position + N(0, σ²), Euler ZYX angles + N(0, σθ²).
+    fn noisy(
+        poses: &[Pose],
+        sigma: f64,
+        sigma_deg: f64,
+        rng: &mut rand_chacha::ChaCha8Rng,
+    ) -> Vec<Pose> {
+        use rand_distr::{Distribution, StandardNormal};
+        let mut n = || -> f64 { StandardNormal.sample(rng) };
+        poses
+            .iter()
+            .map(|p| {
+                let (z, y, x) = crate::geometry::euler_zyx_deg(&p.rot);
+                let rot = rot_from_euler_zyx_deg(
+                    z + n() * sigma_deg,
+                    y + n() * sigma_deg,
+                    x + n() * sigma_deg,
+                );
+                Pose::new(p.trans + Vec3::new(n(), n(), n()) * sigma, rot)
+            })
+            .collect()
+    }
+
+    #[test]
+    fn round_trip_with_report_noise_and_honest_sigma() {
+        use rand::SeedableRng;
+        let tcp = Vec3::from(TABLE5_TCP);
+        let fixed = solve_one_step(&table5_poses()).unwrap().fixed_point;
+        let rots: Vec<Rot> = table5_poses().iter().map(|p| p.rot).collect();
+        let truth = poses_touching(fixed, tcp, &rots);
+        let cfg = FourPointConfig {
+            sigma_position_mm: 0.02,
+            sigma_orientation_deg: 0.02,
+            orientation_noise: OrientationNoise::EulerZyx,
+            ..FourPointConfig::default()
+        };
+        let bound_rms = tcp_cramer_rao(&truth, &tcp, &cfg).unwrap().trace().sqrt();
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
+        let (mut sum_sq, mut z2, mut count) = (0.0, 0.0, 0.0);
+        for _ in 0..300 {
+            let r = solve(&noisy(&truth, 0.02, 0.02, &mut rng), &cfg).unwrap();
+            let e = r.tcp - tcp;
+            sum_sq += e.norm_squared();
+            for k in 0..3 {
+                z2 += (e[k] / r.tcp_sigma_mm[k]).powi(2);
+            }
+            count += 1.0;
+        }
+        let rms = (sum_sq / count).sqrt();
+        // Within 15 % of the Cramér–Rao limit (300 samples: ±4 % Monte Carlo error).
+        assert!(
+            (rms / bound_rms - 1.0).abs() < 0.15,
+            "rms {rms} bound {bound_rms}"
+        );
+        // The reported 1σ is honest: E[z²] is 1.5 for a t-distribution with 6 dof.
+        let mean_z2 = z2 / (3.0 * count);
+        assert!((0.7..2.2).contains(&mean_z2), "mean z² {mean_z2}");
+    }
+
+    #[test]
+    fn refined_beats_one_step_when_orientation_noise_dominates() {
+        use rand::SeedableRng;
+        let tcp = Vec3::from(TABLE5_TCP);
+        let fixed = solve_one_step(&table5_poses()).unwrap().fixed_point;
+        let rots: Vec<Rot> = table5_poses().iter().map(|p| p.rot).collect();
+        let truth = poses_touching(fixed, tcp, &rots);
+        let cfg = FourPointConfig {
+            sigma_position_mm: 0.002,
+            sigma_orientation_deg: 0.05,
+            orientation_noise: OrientationNoise::EulerZyx,
+            ..FourPointConfig::default()
+        };
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
+        let (mut refined, mut plain) = (0.0, 0.0);
+        for _ in 0..200 {
+            let poses = noisy(&truth, 0.002, 0.05, &mut rng);
+            refined += (solve(&poses, &cfg).unwrap().tcp - tcp).norm();
+            plain += (solve_one_step(&poses).unwrap().tcp - tcp).norm();
+        }
+        assert!(refined < 0.5 * plain, "refined {refined} one-step {plain}");
     }
 
     fn finite_pose() -> impl Strategy<Value = Pose> {
