@@ -313,7 +313,7 @@ mod tests {
     fn numbers_are_written_like_numtostr() {
         assert_eq!(num(800.0, 3), "800");
         assert_eq!(num(-12.3456, 3), "-12.346");
-        assert_eq!(num(0.70710678, 6), "0.707107");
+        assert_eq!(num(0.1234567, 6), "0.123457");
         assert_eq!(num(-0.0000001, 6), "0");
     }
 
