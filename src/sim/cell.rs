@@ -139,6 +139,9 @@ pub struct ProcedureReport {
     /// beam plane, mm: what the loops alone determine (the height along the plane's
     /// normal comes from the tip steps).
     pub crossing_error_mm: Option<f64>,
+    /// The position error as a vector (result − truth), mm, in the result's frame (E for
+    /// tools, B for work objects): shows along which axis a bias lies.
+    pub position_error_vec_mm: Option<[f64; 3]>,
     /// The U-tool loop speed used, mm/s.
     pub loop_speed_mm_s: f64,
 }
@@ -562,6 +565,7 @@ impl Cell<'_> {
             },
             quality: outcome.results.get("quality").cloned(),
             crossing_error_mm: crossing_error(p, &self.truth, &outcome.results),
+            position_error_vec_mm: error_vector(p, &self.truth, &outcome.results),
             loop_speed_mm_s: nominal.motion.loop_speed_mm_s,
         })
     }
@@ -594,6 +598,26 @@ async fn wait_for(done: impl Fn() -> bool, what: &str) -> Result<(), CellError> 
         }
     }
     Ok(())
+}
+
+/// result − truth of the main translation, mm.
+fn error_vector(
+    p: Procedure,
+    truth: &Truth,
+    results: &std::collections::BTreeMap<String, String>,
+) -> Option<[f64; 3]> {
+    let (key, want) = match p {
+        Procedure::LaserTool => (
+            "tframe_trans",
+            truth.laser_mount.origin_e + truth.laser_mount.dir_e * 85.0,
+        ),
+        Procedure::ThreePlane => ("uframe_trans", truth.ingot.frame.trans),
+        Procedure::Blisk => ("uframe_trans", truth.blisk.inner_circle_centre()),
+        Procedure::UshapeTool => ("tframe_trans", truth.rod_tcp()),
+        Procedure::UshapeObject => ("tframe_trans", truth.drill.tip_e),
+    };
+    let d = results.get(key).and_then(|s| parse_pos(s))? - want;
+    Some([d.x, d.y, d.z])
 }
 
 /// ushape-tool's crossing against the true crossing (the middle of the beams' common
