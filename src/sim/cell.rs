@@ -691,14 +691,21 @@ fn daemon_config(compensate: bool, laser: &LaserParams) -> (Config, LaserConfig,
     config.controller.listen = std::net::SocketAddr::from(([127, 0, 0, 1], 0));
     config.controller.idle_timeout_s = 600.0;
     config.controller.rate_limit_per_s = 5_000.0;
+    // What an installer measures on this sensor: the output lags the light by the
+    // switching delay plus the frame's time on the line, and the averaged value describes
+    // the centre of its window of N samples.
+    let window_centre_ms =
+        (laser.averaging.count() as f64 - 1.0) / 2.0 * laser.sampling_period_s * 1e3;
     let mut lcfg = LaserConfig {
         mode: LaserMode::Continuous,
-        response_time_ms: laser.response_s() * 1e3,
+        response_time_ms: (laser.switching_delay_s + FRAME_TIME_S) * 1e3,
+        averaging_delay_ms: window_centre_ms,
         ..LaserConfig::default()
     };
     let mut bcfg = BeamsConfig::default();
     if !compensate {
         lcfg.response_time_ms = 0.0;
+        lcfg.averaging_delay_ms = 0.0;
         bcfg.response_time_us = 0.0;
         config.align.link_delay_ms = 0.0;
         config.procedures.link_delay_ms = 0.0;
