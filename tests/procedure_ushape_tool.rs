@@ -100,20 +100,27 @@ fn tip_rot(k: usize) -> Rot {
     tilt * loop_rot()
 }
 
-/// Lift along the axis from 10 mm below the crossing; both beams clear when the tip
-/// centre is r·tan(tilt) above it (the rim's lowest point leaves the beam plane).
+/// Lift along the axis from 10 mm below the crossing. A beam through the crossing at
+/// angle φ to the axis clears when the flat tip's centre is `r·|cot φ|` past the
+/// crossing along the axis (the beam is a line, not the whole plane): each beam clears
+/// at its own point.
 fn run_tip(cell: &mut Cell, k: usize, bump: Vec3) -> Vec3 {
     let rot = tip_rot(k);
     let u_b = rot * axis_e();
-    let tilt = (-u_b).dot(&Vec3::z()).acos();
-    let clear_at = RADIUS * tilt.tan();
+    let clear_at: Vec<f64> = beam_dirs()
+        .iter()
+        .map(|b| {
+            let cos = u_b.dot(b).abs();
+            RADIUS * cos / (1.0 - cos * cos).sqrt()
+        })
+        .collect();
     let start_tip = crossing() + u_b * 10.0;
     cell.ok(&format!("BEGIN TIP {}", k + 1));
     let path = move |s: f64| {
         let tip = start_tip - u_b * (20.0 * s);
         Pose::new(tip - rot * tcp_e() + bump, rot)
     };
-    let mut cleared = false;
+    let mut cleared = [false; 2];
     // (stamp, path parameter) of the previous 1 ms tick.
     let mut last: Option<(Nanos, f64)> = None;
     cell.motion(1000, path, |t, _, c| {
@@ -121,12 +128,13 @@ fn run_tip(cell: &mut Cell, k: usize, bump: Vec3) -> Vec3 {
             let u1 = u0 + 0.001;
             let along0 = 20.0 * u0 - 10.0;
             let along1 = 20.0 * u1 - 10.0;
-            if !cleared && along0 < clear_at && along1 >= clear_at {
-                let f = (clear_at - along0) / (along1 - along0);
-                let te = t0 + (MS as f64 * f) as Nanos;
-                c.edge(te - 1_000, 1, false);
-                c.edge(te, 2, false);
-                cleared = true;
+            for (b, at) in clear_at.iter().enumerate() {
+                if !cleared[b] && along0 < *at && along1 >= *at {
+                    let f = (at - along0) / (along1 - along0);
+                    let te = t0 + (MS as f64 * f) as Nanos;
+                    c.edge(te, b as u8 + 1, false);
+                    cleared[b] = true;
+                }
             }
             last = Some((t, u1));
         } else {

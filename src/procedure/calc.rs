@@ -7,7 +7,8 @@
 
 use super::common::refused;
 use super::config::ProcedureConfig;
-use super::fit::fit_circle;
+use crate::solve::circle::fit_circle;
+use crate::solve::ushape;
 use crate::geometry::{rot_with_z_along, Pose, Vec3};
 use crate::protocol::reply::{figure, ErrorReply};
 use crate::protocol::request::CalcOp;
@@ -78,8 +79,11 @@ impl Calculator {
                 literals.insert("radius".to_string(), figure(c.radius));
                 let quality = Quality {
                     mean_error_mm: c.rms_mm,
-                    max_error_mm: c.max_mm,
-                    sigma_mm: c.dilution * c.rms_mm.max(config.laser_sigma_mm),
+                    max_error_mm: c.max_residual_mm,
+                    sigma_mm: c
+                        .center_sigma_mm
+                        .unwrap_or(0.0)
+                        .max(c.center_sigma_for(config.laser_sigma_mm)),
                     sigma_deg: None,
                     ok: true,
                     reasons: vec![],
@@ -109,10 +113,9 @@ impl Calculator {
                 angle_deg,
                 radius_mm,
             } => {
-                if radius_mm.is_nan() || radius_mm < 0.0 {
-                    return Err(refused("CALC RECOVERY: radius must not be negative"));
-                }
-                let body = figure(recovery_eq12(angle_deg, radius_mm));
+                let recovery = ushape::recovery_eq12(angle_deg, radius_mm)
+                    .map_err(|e| refused(format!("CALC RECOVERY: {e}")))?;
+                let body = figure(recovery);
                 literals.insert("recovery".to_string(), body.clone());
                 Ok((
                     body,
@@ -151,11 +154,6 @@ impl Calculator {
     }
 }
 
-/// Equation 12: the recovered displacement `cos(angle 1) × radius`, mm.
-pub fn recovery_eq12(angle_deg: f64, radius_mm: f64) -> f64 {
-    angle_deg.to_radians().cos() * radius_mm
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -190,7 +188,16 @@ mod tests {
 
     #[test]
     fn recovery_is_equation_12() {
-        assert!((recovery_eq12(60.0, 5.0) - 2.5).abs() < 1e-12);
-        assert!(recovery_eq12(90.0, 5.0).abs() < 1e-12);
+        let c = Calculator::default();
+        let cfg = ProcedureConfig::default();
+        let op = |angle_deg, radius_mm| CalcOp::Recovery {
+            angle_deg,
+            radius_mm,
+        };
+        let (body, _) = c.calc(op(60.0, 5.0), &cfg).unwrap();
+        assert!((body.parse::<f64>().unwrap() - 2.5).abs() < 1e-9, "{body}");
+        let (body, _) = c.calc(op(90.0, 5.0), &cfg).unwrap();
+        assert!(body.parse::<f64>().unwrap().abs() < 1e-9, "{body}");
+        assert_eq!(c.calc(op(60.0, 0.0), &cfg).unwrap_err().code, 422);
     }
 }

@@ -1,14 +1,15 @@
 //! What every procedure state machine shares: the [`Procedure`] trait the engine drives,
-//! the [`Ctx`] of one step (the time, the pose track, the sensor events inside the step),
-//! and the sensor-to-geometry helpers (a laser scan's profile, a loop's beam crossings,
-//! the laser point in B).
+//! the [`Ctx`] of one step (the time, the pose stream, the sensor events inside the step),
+//! and the glue from sensor events to the team's solvers (a laser scan's profile and
+//! edge via [`crate::solve::edge`], a loop's edges via [`crate::solve::ushape`]).
 //!
 //! Pure: everything arrives in the [`Ctx`]; nothing here reads a clock or does I/O.
 
 use super::config::ProcedureConfig;
-use super::fit::{closest, Closest, Line};
-use super::track::PoseTrack;
-use crate::geometry::{Pose, Vec3};
+use crate::align::Aligner;
+use crate::geometry::{Pose, Rot, Vec3};
+use crate::solve::edge::{detect_edge, EdgeConfig, EdgeResult};
+use crate::solve::ushape::{self, LoopEdge, LoopResult, UshapeError};
 use crate::protocol::reply::ErrorReply;
 use crate::protocol::request::{Nominal, Step};
 use crate::record::Quality;
@@ -26,7 +27,7 @@ pub struct Ctx<'a> {
     /// (for `MEASURE`).
     pub since: Nanos,
     /// The session's pose stream.
-    pub track: &'a PoseTrack,
+    pub track: &'a Aligner,
     /// Laser readings stamped inside the window, in order.
     pub laser: &'a [LaserReading],
     /// Beam edges stamped inside the window, in order.
@@ -105,36 +106,21 @@ pub fn not_enough(reason: impl std::fmt::Display) -> ErrorReply {
     ErrorReply::new(432, reason.to_string())
 }
 
-/// A calibrated laser beam in E: its tool point at the standoff reading and its unit
-/// direction (increasing reading).
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct LaserTool {
-    /// Beam point where the reading equals `standoff_mm`, in E, mm.
-    pub point: Vec3,
-    /// Unit beam direction in E.
-    pub dir: Vec3,
-    /// The reading at `point`, mm.
-    pub standoff_mm: f64,
-}
-
-impl LaserTool {
-    /// Where a reading `r` taken at flange pose `flange` hits, in B (equations 10–11).
-    pub fn hit(&self, flange: &Pose, r: f64) -> Vec3 {
-        flange.transform_point(&(self.point + self.dir * (r - self.standoff_mm)))
-    }
-}
-
-/// A laser scan as a profile: travel `s` along the scan, reading `r`, flange pose.
+/// A laser scan as a profile: travel `s` along the scan, reading `r` (`None`: no
+/// distance), flange pose.
 #[derive(Debug, Clone)]
 pub struct Profile {
-    /// Travel from the first reading's flange position along the scan direction, mm.
+    /// Travel from the first reading's flange position along the scan direction, mm,
+    /// strictly increasing.
     pub s: Vec<f64>,
-    /// Readings, mm.
-    pub r: Vec<f64>,
+    /// Readings, mm; `None` where the sensor gave no distance.
+    pub r: Vec<Option<f64>>,
     /// Flange pose at each reading.
     pub poses: Vec<Pose>,
     /// Readings of the window without a valid distance.
     pub invalid: usize,
+    /// Readings dropped because the flange had not advanced since the previous one.
+    pub standing: usize,
 }
 
 impl Profile {
@@ -153,20 +139,33 @@ impl Profile {
             a.rot.slerp(&b.rot, f),
         ))
     }
+
+    /// Readings with a distance.
+    pub fn valid(&self) -> usize {
+        self.r.iter().filter(|r| r.is_some()).count()
+    }
 }
 
+/// Travel below this (mm) between readings counts as standing still.
+const MIN_ADVANCE_MM: f64 = 1e-6;
+/// A scan going back by more than this (mm) did not move straight; less is the pose
+/// interpolation's ripple where the motion starts or stops, and those readings are
+/// dropped like standing ones.
+const MAX_BACKTRACK_MM: f64 = 0.05;
+
 /// The profile of the laser readings in `ctx`'s window. Readings without a distance are
-/// counted, not used; a reading the pose stream cannot place is a sensor error.
+/// kept as `None` (the edge detector bridges short gaps); a reading the pose stream cannot
+/// place is a sensor error; readings taken while the flange stood still are dropped.
 pub fn scan_profile(ctx: &Ctx) -> Result<Profile, ErrorReply> {
     let latency = from_ms(ctx.config.laser_extra_latency_ms);
     let mut poses = Vec::new();
     let mut r = Vec::new();
     let mut invalid = 0;
     for reading in ctx.laser {
-        let Some(d) = reading.value.distance().filter(|d| d.is_finite()) else {
+        let d = reading.value.distance().filter(|d| d.is_finite());
+        if d.is_none() {
             invalid += 1;
-            continue;
-        };
+        }
         let pose = ctx
             .track
             .pose_at(reading.stamp - latency)
@@ -174,11 +173,10 @@ pub fn scan_profile(ctx: &Ctx) -> Result<Profile, ErrorReply> {
         poses.push(pose);
         r.push(d);
     }
-    if r.len() < ctx.config.min_readings {
+    let valid = r.iter().filter(|v| v.is_some()).count();
+    if valid < ctx.config.min_readings {
         return Err(sensor(format!(
-            "scan: {} valid laser readings ({} invalid); redo the scan",
-            r.len(),
-            invalid
+            "scan: {valid} valid laser readings ({invalid} invalid); redo the scan"
         )));
     }
     let (Some(first), Some(last)) = (poses.first(), poses.last()) else {
@@ -190,31 +188,67 @@ pub fn scan_profile(ctx: &Ctx) -> Result<Profile, ErrorReply> {
     }
     let dir = along.normalize();
     let origin = first.trans;
-    let s: Vec<f64> = poses.iter().map(|p| (p.trans - origin).dot(&dir)).collect();
-    if s.windows(2).any(|w| w[1] < w[0] - 1e-6) {
-        return Err(not_enough("scan: the flange did not move straight"));
-    }
-    Ok(Profile {
-        s,
-        r,
-        poses,
+    let mut profile = Profile {
+        s: Vec::with_capacity(poses.len()),
+        r: Vec::with_capacity(poses.len()),
+        poses: Vec::with_capacity(poses.len()),
         invalid,
-    })
+        standing: 0,
+    };
+    for (pose, reading) in poses.into_iter().zip(r) {
+        let s = (pose.trans - origin).dot(&dir);
+        match profile.s.last() {
+            Some(prev) if s < prev - MAX_BACKTRACK_MM => {
+                return Err(not_enough("scan: the flange did not move straight"))
+            }
+            Some(prev) if s <= prev + MIN_ADVANCE_MM => profile.standing += 1,
+            _ => {
+                profile.s.push(s);
+                profile.r.push(reading);
+                profile.poses.push(pose);
+            }
+        }
+    }
+    Ok(profile)
 }
 
-/// One beam crossing of a loop: the flange position when the rod axis crossed the beam.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Crossing {
-    /// Beam 1 or 2.
-    pub beam: u8,
-    /// Midpoint of the blocked and clear flange positions, hysteresis-compensated, mm.
-    pub mid: Vec3,
-    /// Unit motion direction across the beam.
-    pub motion: Vec3,
-    /// The blocked stamp.
-    pub blocked: Nanos,
-    /// The clear stamp.
-    pub clear: Nanos,
+/// The edge settings of a scan: the configured segment length and slope change, and
+/// the reading threshold (the blisk's table) if any.
+pub fn edge_config(config: &ProcedureConfig, max_reading_mm: Option<f64>) -> EdgeConfig {
+    EdgeConfig {
+        max_reading_mm,
+        min_segment_samples: config.min_readings.max(3),
+        min_slope_change: config.min_kink,
+        ..EdgeConfig::default()
+    }
+}
+
+/// A scan's edge: where the two fitted lines meet (4.3.1.3 / 4.3.3.3), the flange pose
+/// there and the reading.
+#[derive(Debug, Clone)]
+pub struct ScanEdge {
+    /// The edge detector's result.
+    pub edge: EdgeResult,
+    /// The flange pose at the edge.
+    pub flange: Pose,
+    /// Invalid readings in the scan.
+    pub invalid: usize,
+}
+
+/// Finds the edge of the scan in `ctx`'s window (`ERR 432` when there is none).
+pub fn scan_edge(ctx: &Ctx, max_reading_mm: Option<f64>) -> Result<ScanEdge, ErrorReply> {
+    let profile = scan_profile(ctx)?;
+    let cfg = edge_config(ctx.config, max_reading_mm);
+    let edge = detect_edge(&profile.s, &profile.r, &cfg)
+        .map_err(|e| not_enough(format!("scan: {e}; redo the scan")))?;
+    let Some(flange) = profile.pose_at_s(edge.edge_s) else {
+        return Err(not_enough("scan: edge outside the sampled poses"));
+    };
+    Ok(ScanEdge {
+        edge,
+        flange,
+        invalid: profile.invalid,
+    })
 }
 
 /// The flange pose at an edge's stamp less the configured extra latency.
@@ -224,111 +258,133 @@ pub fn pose_at_edge(ctx: &Ctx, edge: &EdgeEvent) -> Result<Pose, ErrorReply> {
         .map_err(|e| sensor(format!("edge {}: {e}", edge.seq)))
 }
 
-/// The beam crossings of a loop: each beam's edges must alternate blocked, clear.
-pub fn crossings(ctx: &Ctx, expected: usize) -> Result<Vec<Crossing>, ErrorReply> {
-    if ctx.edges_lost {
-        return Err(sensor("lost edge events in the step; redo it"));
+/// A loop's result: the flange position that puts the rod axis through the crossing.
+#[derive(Debug, Clone, PartialEq)]
+pub struct LoopFix {
+    /// The solver's result (hysteresis removed from the midpoints).
+    pub result: LoopResult,
+    /// The four midpoints in the order their beam crossings began: `(beam 1|2, mid)`.
+    pub mids: [(u8, Vec3); 4],
+    /// The flange orientation during the loop (at its first edge).
+    pub rot: Rot,
+    /// Unit normal of the beams' plane (B), sign arbitrary.
+    pub plane_normal: Vec3,
+}
+
+impl LoopFix {
+    /// The flange position with the rod axis through the crossing.
+    pub fn crossing(&self) -> Vec3 {
+        self.result.crossing_flange
     }
-    if ctx.edges.len() != 2 * expected {
+}
+
+fn loop_error(e: UshapeError) -> ErrorReply {
+    match e {
+        UshapeError::EdgeCount { .. } | UshapeError::EdgePattern { .. } => {
+            not_enough(format!("loop: {e}; redo it"))
+        }
+        other => refused(format!("loop: {other}")),
+    }
+}
+
+/// Solves one loop (4.4.1.2) with [`ushape::solve_loop`]: each beam's two crossing
+/// midpoints give its line; the lines' closest approach is the flange position with the
+/// axis through the beams' crossing. The hysteresis makes each midpoint lag by half its
+/// width along the motion across the beam; that lag is removed (the two passes of a beam
+/// are opposite, so this changes the beam directions, not the crossing).
+pub fn solve_loop(ctx: &Ctx) -> Result<LoopFix, ErrorReply> {
+    if ctx.edges_lost {
+        return Err(sensor("lost edge events in the loop; redo it"));
+    }
+    if ctx.edges.len() != 8 {
         return Err(not_enough(format!(
-            "{} beam edges in the loop, {} expected; redo it",
-            ctx.edges.len(),
-            2 * expected
+            "{} beam edges in the loop, 8 expected; redo it",
+            ctx.edges.len()
         )));
     }
-    let mut open: [Option<&EdgeEvent>; 2] = [None, None];
-    let mut out = Vec::new();
+    let mut edges = Vec::with_capacity(8);
+    let mut poses = Vec::with_capacity(8);
     for e in ctx.edges {
-        let slot = match e.beam {
+        let beam = match e.beam {
             1 => 0,
             2 => 1,
-            b => return Err(sensor(format!("edge from unknown beam {b}"))),
+            b => return Err(sensor(format!("edge {} from unknown beam {b}", e.seq))),
         };
-        match (e.state, open[slot]) {
-            (BeamState::Blocked, None) => open[slot] = Some(e),
-            (BeamState::Clear, Some(b)) => {
-                let pb = pose_at_edge(ctx, b)?;
-                let pc = pose_at_edge(ctx, e)?;
-                let delta = pc.trans - pb.trans;
-                let motion = if delta.norm() > 1e-9 {
-                    delta.normalize()
-                } else {
-                    Vec3::zeros()
-                };
-                out.push(Crossing {
-                    beam: e.beam,
-                    mid: (pb.trans + pc.trans) / 2.0,
-                    motion,
-                    blocked: b.stamp,
-                    clear: e.stamp,
-                });
-                open[slot] = None;
-            }
-            _ => {
-                return Err(not_enough(format!(
-                    "beam {} edges do not alternate blocked/clear; redo the step",
-                    e.beam
-                )))
-            }
-        }
+        let pose = pose_at_edge(ctx, e)?;
+        poses.push(pose);
+        edges.push(LoopEdge {
+            beam,
+            blocked: e.state == BeamState::Blocked,
+            flange: pose.trans,
+        });
     }
-    Ok(out)
-}
-
-/// A loop's result: the flange position that puts the rod axis through the crossing.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct LoopFix {
-    /// The four crossings in the order they came.
-    pub mids: [Crossing; 4],
-    /// Beam lines (in flange-position space) and their closest approach.
-    pub closest: Closest,
-    /// Beam 1's and beam 2's line.
-    pub lines: [Line; 2],
-}
-
-/// Solves one loop (4.4.1.2): each beam's two crossing midpoints give its line; the lines'
-/// closest approach is the flange position with the axis through the beams' crossing.
-/// The hysteresis shifts each midpoint by half its width along the motion across the
-/// beam; that shift is removed.
-pub fn solve_loop(ctx: &Ctx) -> Result<LoopFix, ErrorReply> {
-    let found = crossings(ctx, 4)?;
-    let Ok(mut mids) = <[Crossing; 4]>::try_from(found) else {
-        return Err(not_enough("a loop needs 4 beam crossings"));
-    };
-    let lines = beam_lines(&mids)?;
+    let raw = ushape::solve_loop(&edges).map_err(loop_error)?;
+    let passes = pass_edges(&edges);
     let half = ctx.config.hysteresis_mm / 2.0;
-    for m in mids.iter_mut() {
-        let line = if m.beam == 1 { &lines[0] } else { &lines[1] };
-        let across = m.motion - line.dir * m.motion.dot(&line.dir);
-        if across.norm() > 1e-6 {
-            m.mid -= across.normalize() * half;
+    let mut midpoints = raw.midpoints;
+    for (beam, per_beam) in passes.iter().enumerate() {
+        let dir = raw.beam_dirs[beam];
+        for (pass, (b, c)) in per_beam.iter().enumerate() {
+            let motion = edges[*c].flange - edges[*b].flange;
+            let across = motion - dir * motion.dot(&dir);
+            if across.norm() > 1e-6 {
+                midpoints[beam][pass] -= across.normalize() * half;
+            }
         }
     }
-    let lines = beam_lines(&mids)?;
-    let closest = closest(&lines[0], &lines[1]).map_err(|e| refused(format!("loop: {e}")))?;
+    let mut result = ushape::beams_from_midpoints(&midpoints).map_err(loop_error)?;
+    result.chords_mm = raw.chords_mm;
+    let mut ordered: Vec<(usize, u8, Vec3)> = Vec::with_capacity(4);
+    for (beam, per_beam) in passes.iter().enumerate() {
+        for (pass, (b, _)) in per_beam.iter().enumerate() {
+            ordered.push((*b, beam as u8 + 1, midpoints[beam][pass]));
+        }
+    }
+    ordered.sort_by_key(|(i, _, _)| *i);
+    let mids = [0, 1, 2, 3].map(|k| ordered.get(k).map_or((0, Vec3::zeros()), |o| (o.1, o.2)));
+    let Some(rot) = poses.first().map(|p| p.rot) else {
+        return Err(not_enough("loop: no edges"));
+    };
+    let normal = result.beam_dirs[0].cross(&result.beam_dirs[1]);
+    let plane_normal = finite_or(&normal.normalize(), "beam-plane normal")?;
     Ok(LoopFix {
+        result,
         mids,
-        closest,
-        lines,
+        rot,
+        plane_normal,
     })
 }
 
-fn beam_lines(mids: &[Crossing; 4]) -> Result<[Line; 2], ErrorReply> {
-    let of = |beam: u8| -> Result<Line, ErrorReply> {
-        let pts: Vec<&Crossing> = mids.iter().filter(|m| m.beam == beam).collect();
-        match pts.as_slice() {
-            [a, b] => {
-                Line::through(&a.mid, &b.mid).map_err(|e| refused(format!("loop beam {beam}: {e}")))
-            }
-            _ => Err(not_enough(format!(
-                "loop: beam {beam} crossed {} times, 2 expected",
-                pts.len()
-            ))),
+/// For each beam, its two (block, clear) edge-index pairs in the solver's pass order:
+/// a beam that starts the loop blocked pairs its last block with its first clear.
+/// Only called after [`ushape::solve_loop`] accepted the pattern.
+fn pass_edges(edges: &[LoopEdge]) -> [[(usize, usize); 2]; 2] {
+    let mut out = [[(0, 0); 2]; 2];
+    for (beam, slot) in out.iter_mut().enumerate() {
+        let mine: Vec<usize> = (0..edges.len())
+            .filter(|&i| edges[i].beam as usize == beam)
+            .collect();
+        if let [a, b, c, d] = mine.as_slice() {
+            let starts_blocked = edges[*a].blocked;
+            *slot = if starts_blocked {
+                [(*a, *b), (*c, *d)]
+            } else {
+                [(*b, *c), (*d, *a)]
+            };
         }
-    };
-    Ok([of(1)?, of(2)?])
+    }
+    out
 }
 
+/// The flange orientation nearest `rot` that turns the direction `dir_e` (in E) onto
+/// `target_b` (in B): the smallest rotation taking `rot·dir_e` to `target_b`, applied
+/// on the base side.
+pub fn orientation_putting(rot: &Rot, dir_e: &Vec3, target_b: &Vec3) -> Result<Rot, ErrorReply> {
+    let now_b = rot * dir_e;
+    let turn = Rot::rotation_between(&now_b, target_b)
+        .ok_or_else(|| refused("the axis points opposite to the wanted direction"))?;
+    Ok(turn * rot)
+}
 /// The flange pose when the last beam cleared in the step (a lift until clear).
 pub fn last_clear(ctx: &Ctx, beams: &[u8]) -> Result<(Pose, Nanos), ErrorReply> {
     if ctx.edges_lost {

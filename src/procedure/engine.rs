@@ -12,18 +12,22 @@
 //! or clock here.
 
 use super::calc::Calculator;
-use super::common::{Ctx, LaserTool, Outcome, Procedure};
+use super::blisk::BliskRun;
+use super::common::{Ctx, Outcome, Procedure};
 use super::config::ProcedureConfig;
 use super::laser_tool::LaserToolRun;
 use super::three_plane::ThreePlaneRun;
-use super::track::PoseTrack;
+use super::ushape_adjust::UshapeAdjustRun;
+use super::ushape_object::UshapeObjectRun;
 use super::ushape_tool::UshapeToolRun;
+use crate::align::{AlignConfig, AlignError, Aligner};
 use crate::geometry::Pose;
 use crate::protocol::reply::{err, figure, ok, quality_body, ErrorReply};
 use crate::protocol::request::{parse, ProcedureKind, Request};
 use crate::protocol::PROTOCOL_VERSION;
 use crate::rapid::literal::{parse_orient, parse_pos};
 use crate::record::{CalibrationRecord, Quality};
+use crate::solve::laser_beam::LaserTool;
 use crate::sensor::{BeamState, EdgeEvent, LaserReading};
 use crate::time::{from_ms, from_secs, Nanos};
 use serde_json::{json, Value};
@@ -89,7 +93,7 @@ pub struct Engine {
     known: Vec<CalibrationRecord>,
     hello: bool,
     next_run_id: u64,
-    track: PoseTrack,
+    track: Aligner,
     laser: VecDeque<LaserReading>,
     edges: VecDeque<EdgeEvent>,
     last_edge_seq: Option<u64>,
@@ -105,11 +109,7 @@ impl Engine {
     /// A new engine for one session, knowing the latest stored calibrations (the laser
     /// tool and U-tool results the object procedures build on).
     pub fn new(config: ProcedureConfig, known: Vec<CalibrationRecord>) -> Self {
-        let track = PoseTrack::new(
-            config.sample_capacity,
-            config.link_delay_ms,
-            config.max_sample_gap_ms,
-        );
+        let track = Aligner::new(&align_config(&config));
         Self {
             config,
             known,
@@ -260,7 +260,7 @@ impl Engine {
             Request::Pose { t_ms, pos, quat } => {
                 let pose = Pose::from_abb(pos, quat)
                     .map_err(|e| ErrorReply::new(406, format!("P: {e}")))?;
-                self.track.push_sample(t_ms, now, pose);
+                self.push_pose(t_ms, now, pose)?;
                 String::new()
             }
             Request::Edge {
@@ -268,6 +268,9 @@ impl Engine {
                 beam,
                 blocked,
             } => {
+                let stamp = self.track.ctrl_to_local(t_ms).ok_or_else(|| {
+                    ErrorReply::new(431, "E before the clock offset is known: send P samples")
+                })?;
                 self.controller_edge_seq += 1;
                 let edge = EdgeEvent {
                     beam,
@@ -276,7 +279,7 @@ impl Engine {
                     } else {
                         BeamState::Clear
                     },
-                    stamp: self.track.daemon_stamp(t_ms),
+                    stamp,
                     seq: self.controller_edge_seq,
                 };
                 self.push_edge(edge);
@@ -330,6 +333,30 @@ impl Engine {
         Ok(Response::line(ok(&body)))
     }
 
+    /// Adds a pose sample; a repeated or reordered one adds nothing (it is logged), and
+    /// the oldest samples beyond `procedures.sample_capacity` are dropped.
+    fn push_pose(&mut self, t_ms: f64, now: Nanos, pose: Pose) -> Result<(), ErrorReply> {
+        match self.track.push_sample(t_ms, now, pose) {
+            Ok(()) => {}
+            Err(AlignError::NotIncreasing { ctrl_ms, last_ms }) => {
+                tracing::debug!(ctrl_ms, last_ms, "pose sample not after the previous: ignored");
+                return Ok(());
+            }
+            Err(e) => return Err(ErrorReply::new(406, format!("P: {e}"))),
+        }
+        let samples = self.track.samples();
+        let excess = samples.len().saturating_sub(self.config.sample_capacity.max(16));
+        if excess > 64 {
+            let keep_from = samples
+                .get(excess)
+                .and_then(|s| self.track.ctrl_to_local(s.ctrl_ms));
+            if let Some(stamp) = keep_from {
+                self.track.clear_before(stamp);
+            }
+        }
+        Ok(())
+    }
+
     fn newest_laser(&self, now: Nanos) -> Result<String, ErrorReply> {
         let Some(r) = self.laser.back() else {
             return Err(ErrorReply::new(431, "no laser reading yet"));
@@ -371,11 +398,30 @@ impl Engine {
             .and_then(|t| t.parse::<f64>().ok())
             .filter(|v| v.is_finite())
             .unwrap_or(self.config.standoff_mm);
+        let dir_e = rot * nalgebra::Vector3::z();
         Ok(LaserTool {
-            point,
-            dir: rot * nalgebra::Vector3::z(),
+            origin_e: point - dir_e * standoff_mm,
+            dir_e,
             standoff_mm,
+            origin_sigma_mm: rec.quality.sigma_mm,
+            dir_sigma_deg: rec.quality.sigma_deg.unwrap_or(0.0),
+            scale_error: 0.0,
+            centre_b: nalgebra::Vector3::zeros(),
+            station_error_mm: vec![],
+            mean_error_mm: rec.quality.mean_error_mm,
+            max_error_mm: rec.quality.max_error_mm,
         })
+    }
+
+    /// A stored `ushape-tool` record's point literal `key`.
+    fn utool_point(&self, name: &str, key: &str) -> Result<(crate::geometry::Vec3, f64), ErrorReply> {
+        let rec = self.latest("ushape-tool", name)?;
+        let p = rec
+            .literals
+            .get(key)
+            .and_then(|t| parse_pos(t).ok())
+            .ok_or_else(|| ErrorReply::new(414, format!("tool {name}: bad {key} in record")))?;
+        Ok((p, rec.quality.sigma_mm))
     }
 
     fn latest(&self, procedure: &str, object: &str) -> Result<&CalibrationRecord, ErrorReply> {
@@ -412,12 +458,15 @@ impl Engine {
                 Box::new(ThreePlaneRun::new(self.laser_tool(&need_tool()?)?))
             }
             ProcedureKind::UshapeTool => Box::new(UshapeToolRun::new()),
-            other => {
-                return Err(ErrorReply::new(
-                    414,
-                    format!("procedure {} is not available in this build", other.name()),
-                ))
+            ProcedureKind::Blisk => Box::new(BliskRun::new(self.laser_tool(&need_tool()?)?)),
+            ProcedureKind::UshapeObject => {
+                let name = need_tool()?;
+                let crossing_b = self.utool_point(&name, "crossing")?;
+                // The mirror case's crossing in E: the record's tframe_trans.
+                let crossing_e = self.utool_point(&name, "tframe_trans")?;
+                Box::new(UshapeObjectRun::new(crossing_b, crossing_e))
             }
+            ProcedureKind::UshapeAdjust => Box::new(UshapeAdjustRun::new()),
         };
         let id = self.next_run_id;
         self.next_run_id += 1;
@@ -445,7 +494,7 @@ impl Engine {
 
     fn window_ctx<'a>(
         config: &'a ProcedureConfig,
-        track: &'a PoseTrack,
+        track: &'a Aligner,
         laser: &'a [LaserReading],
         edges: &'a [EdgeEvent],
         edge_gaps: &[Nanos],
@@ -498,7 +547,7 @@ impl Engine {
             now,
             since,
         );
-        let samples = self.track.samples_between(since, now);
+        let samples = samples_between(&self.track, since, now);
         let Some(run) = self.run.as_mut() else {
             return Err(ErrorReply::new(412, "no procedure is running"));
         };
@@ -539,7 +588,7 @@ impl Engine {
             now,
             since,
         );
-        let samples = self.track.samples_between(since, now);
+        let samples = samples_between(&self.track, since, now);
         let Some(run) = self.run.as_mut() else {
             return Err(ErrorReply::new(412, "no procedure is running"));
         };
@@ -656,6 +705,25 @@ impl Engine {
             .cloned()
             .ok_or_else(|| ErrorReply::new(414, format!("no result key {key}")))
     }
+}
+
+/// The aligner settings implied by the procedure configuration.
+pub fn align_config(config: &ProcedureConfig) -> AlignConfig {
+    AlignConfig {
+        link_delay_ms: config.link_delay_ms,
+        max_gap_ms: config.max_sample_gap_ms,
+        ..AlignConfig::default()
+    }
+}
+
+/// The pose samples whose local time lies in `[from, to]`.
+fn samples_between(track: &Aligner, from: Nanos, to: Nanos) -> Vec<(Nanos, Pose)> {
+    track
+        .samples()
+        .iter()
+        .filter_map(|s| track.ctrl_to_local(s.ctrl_ms).map(|t| (t, s.pose)))
+        .filter(|(t, _)| *t >= from && *t <= to)
+        .collect()
 }
 
 /// Applies the configured limits: the figures pass, or `ERR 423` names the first that

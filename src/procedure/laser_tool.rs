@@ -2,24 +2,25 @@
 //! edge of a bevelled cylinder.
 //!
 //! Each `END SCAN` finds the inner edge in the scan's profile by the two-line least
-//! squares of 4.3.1.3 and answers the flange position there; `END STATION` fits the circle
-//! through its three edge positions; `FINISH` takes the beam direction from stations 1
-//! and 2 (one orientation, two heights: `c₁ − c₂ = R (L₂ − L₁) d`) and the tool point from
-//! the four-point solve over all stations, each centre moved to the standoff reading.
+//! squares of 4.3.1.3 ([`crate::solve::edge`]) and answers the flange position there;
+//! `END STATION` fits the circle through its three edge positions
+//! ([`crate::solve::circle`]); `FINISH` hands the stations to
+//! [`crate::solve::laser_beam::solve_laser_tool`]: the beam direction from the stations of
+//! one orientation at two heights (`c₁ − c₂ = −(L₁ − L₂) R d`, with its scale check) and
+//! the tool point from the four-point solve over all stations, each centre moved to the
+//! stand-off reading.
 //!
 //! Pure state machine: the data arrive in each call's [`Ctx`].
 
-use super::common::{
-    finite_or, jv, not_enough, out_of_order, refused, scan_profile, Ctx, Outcome, Procedure,
-};
+use super::common::{jv, not_enough, out_of_order, refused, scan_edge, Ctx, Outcome, Procedure};
 use super::config::ProcedureConfig;
-use super::fit::{fit_circle, two_line_edge, Circle};
 use crate::geometry::{angle_between_deg, rot_with_z_along, Pose, Rot, Vec3};
 use crate::protocol::reply::{figure, ErrorReply};
 use crate::protocol::request::{Nominal, Step};
 use crate::rapid::literal::{format_orient, format_pos};
 use crate::record::Quality;
-use crate::solve::fourpoint::{self, FourPointConfig};
+use crate::solve::circle::{fit_circle, Circle3};
+use crate::solve::laser_beam::{self, LaserBeamConfig};
 use serde_json::{json, Value};
 use std::collections::BTreeMap;
 
@@ -32,16 +33,17 @@ pub const MIN_STATIONS: usize = 5;
 struct ScanFix {
     flange: Pose,
     reading: f64,
-    rms: f64,
-    kink: f64,
-    counts: (usize, usize),
+    rms: [f64; 2],
+    slopes: [f64; 2],
+    counts: [usize; 2],
+    sigma_s: f64,
     invalid: usize,
 }
 
 #[derive(Debug, Clone)]
 struct Station {
     scans: Vec<ScanFix>,
-    circle: Option<Circle>,
+    circle: Option<Circle3>,
 }
 
 impl Station {
@@ -86,17 +88,8 @@ impl LaserToolRun {
     }
 
     fn end_scan(&mut self, ctx: &Ctx) -> Result<String, ErrorReply> {
-        let profile = scan_profile(ctx)?;
-        let edge = two_line_edge(
-            &profile.s,
-            &profile.r,
-            ctx.config.min_readings,
-            ctx.config.min_kink,
-        )
-        .map_err(|e| not_enough(format!("{e}; redo the scan")))?;
-        let Some(flange) = profile.pose_at_s(edge.s) else {
-            return Err(not_enough("scan: edge outside the sampled poses"));
-        };
+        let found = scan_edge(ctx, None)?;
+        let (edge, flange) = (found.edge, found.flange);
         let max_tilt = ctx.config.max_station_tilt_deg;
         let station = self.current()?;
         if let Some(rot) = station.rot() {
@@ -109,20 +102,22 @@ impl LaserToolRun {
         }
         tracing::info!(
             step = "scan",
-            s_mm = edge.s,
-            reading_mm = edge.r,
-            rms_mm = edge.rms,
-            kink = edge.kink,
-            readings = profile.r.len(),
+            s_mm = edge.edge_s,
+            sigma_s_mm = edge.sigma_s,
+            reading_mm = edge.edge_reading,
+            rms_mm = ?edge.rms_mm,
+            slopes = ?edge.slopes,
+            readings = edge.n_valid,
             "inner edge found"
         );
         station.scans.push(ScanFix {
             flange,
-            reading: edge.r,
-            rms: edge.rms,
-            kink: edge.kink,
-            counts: edge.counts,
-            invalid: profile.invalid,
+            reading: edge.edge_reading,
+            rms: edge.rms_mm,
+            slopes: edge.slopes,
+            counts: edge.n_fit,
+            sigma_s: edge.sigma_s,
+            invalid: found.invalid,
         });
         self.phase = Phase::Station;
         Ok(format_pos(&flange.trans))
@@ -158,84 +153,66 @@ impl LaserToolRun {
                 self.stations.len()
             )));
         }
-        let mut centres = Vec::new();
+        let mut stations = Vec::new();
+        let mut circles = Vec::new();
         for (k, st) in self.stations.iter().enumerate() {
             let (Some(c), Some(rot)) = (st.circle, st.rot()) else {
                 return Err(not_enough(format!("station {} is not complete", k + 1)));
             };
-            centres.push((c, rot, st.reading()));
+            stations.push(laser_beam::Station {
+                rot,
+                centre_flange: c.center,
+                reading_mm: st.reading(),
+            });
+            circles.push(c);
         }
-        let [(c1, r1, l1), (c2, r2, l2), ..] = centres.as_slice() else {
-            return Err(not_enough("stations 1 and 2 are needed"));
-        };
-        let tilt = angle_between_deg(r1, r2);
-        if tilt > config.max_station_tilt_deg {
-            return Err(refused(format!(
-                "stations 1 and 2 differ in orientation by {tilt:.3} deg"
-            )));
-        }
-        let dl = l2 - l1;
-        if dl.abs() < config.min_station_dz_mm {
-            return Err(refused(format!(
-                "stations 1 and 2 readings differ by {dl:.3} mm: beam axis unobservable"
-            )));
-        }
-        let dir_b = (c1.center - c2.center) / dl;
-        let stretch = dir_b.norm();
-        let dir_e = finite_or(&(r1.inverse() * dir_b.normalize()), "beam direction")?;
-        // Each station centre moved along the beam to the standoff reading: the flange
-        // position that would put the standoff point on the circle's centre.
-        let poses: Vec<Pose> = centres
-            .iter()
-            .map(|(c, rot, l)| Pose::new(c.center + rot * (dir_e * (l - self.standoff_mm)), *rot))
-            .collect();
-        let fp_cfg = FourPointConfig {
-            sigma_position_mm: config.robot_sigma_mm.max(1e-6),
-            ..FourPointConfig::default()
-        };
-        let fp = fourpoint::solve(&poses, &fp_cfg).map_err(refused)?;
         let point_sigma = config.laser_sigma_mm.max(config.robot_sigma_mm);
-        let centre_sigma = centres
+        let centre_sigma = circles
             .iter()
-            .map(|(c, _, _)| c.dilution * c.rms_mm.max(point_sigma))
+            .map(|c| c.center_sigma_mm.unwrap_or(0.0).max(c.center_dilution * point_sigma))
             .fold(0.0, f64::max);
-        let sigma_deg = (centre_sigma * std::f64::consts::SQRT_2 / dl.abs()).to_degrees();
-        let sigma_mm = fp.tcp_sigma_mm.iter().copied().fold(0.0, f64::max);
-        let rot = rot_with_z_along(&dir_e).map_err(refused)?;
+        let cfg = LaserBeamConfig {
+            standoff_mm: self.standoff_mm,
+            same_orientation_deg: config.max_station_tilt_deg,
+            min_reading_change_mm: config.min_station_dz_mm,
+            centre_sigma_mm: centre_sigma.max(1e-6),
+            ..LaserBeamConfig::default()
+        };
+        let tool = laser_beam::solve_laser_tool(&stations, &cfg)
+            .map_err(|e| refused(format!("laser tool: {e}")))?;
+        let rot = rot_with_z_along(&tool.dir_e).map_err(refused)?;
+        let tcp = tool.point_in_flange(self.standoff_mm);
         let mut literals = BTreeMap::new();
-        literals.insert("tframe_trans".into(), format_pos(&fp.tcp));
+        literals.insert("tframe_trans".into(), format_pos(&tcp));
         literals.insert("tframe_rot".into(), format_orient(&rot));
         literals.insert("standoff".into(), figure(self.standoff_mm));
         let quality = Quality {
-            mean_error_mm: fp.mean_error_mm,
-            max_error_mm: fp.max_error_mm,
-            sigma_mm,
-            sigma_deg: Some(sigma_deg),
+            mean_error_mm: tool.mean_error_mm,
+            max_error_mm: tool.max_error_mm,
+            sigma_mm: tool.origin_sigma_mm,
+            sigma_deg: Some(tool.dir_sigma_deg),
             ok: true,
             reasons: vec![],
         };
         tracing::info!(
             step = "finish",
-            tcp = ?fp.tcp,
-            mean_mm = fp.mean_error_mm,
-            max_mm = fp.max_error_mm,
-            sigma_deg,
+            tcp = ?tcp,
+            mean_mm = tool.mean_error_mm,
+            max_mm = tool.max_error_mm,
+            scale_error = tool.scale_error,
+            sigma_deg = tool.dir_sigma_deg,
             "laser tool solved"
         );
         Ok(Outcome {
             literals,
             quality,
             diagnostics: json!({
-                "beam_dir_e": jv(&dir_e),
-                "beam_scale": stretch,
-                "calibrator_centre_b": jv(&fp.fixed_point),
-                "fourpoint": {
-                    "method": fp.method.name(),
-                    "per_pose_error_mm": fp.per_pose_error_mm,
-                    "observability": fp.observability,
-                    "outlier": fp.outlier,
-                    "tcp_sigma_mm": jv(&fp.tcp_sigma_mm),
-                },
+                "beam_dir_e": jv(&tool.dir_e),
+                "beam_origin_e": jv(&tool.origin_e),
+                "scale_error": tool.scale_error,
+                "calibrator_centre_b": jv(&tool.centre_b),
+                "station_error_mm": tool.station_error_mm,
+                "centre_sigma_mm": centre_sigma,
             }),
         })
     }
@@ -351,8 +328,9 @@ impl Procedure for LaserToolRun {
                         "flange": jv(&s.flange.trans),
                         "reading_mm": s.reading,
                         "edge_rms_mm": s.rms,
-                        "kink": s.kink,
-                        "segments": [s.counts.0, s.counts.1],
+                        "slopes": s.slopes,
+                        "sigma_s_mm": s.sigma_s,
+                        "segments": s.counts,
                         "invalid_readings": s.invalid,
                     })).collect::<Vec<_>>(),
                 })

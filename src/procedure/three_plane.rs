@@ -1,22 +1,22 @@
 //! `three-plane` (4.3.2): a work object from three faces measured with the calibrated
 //! laser tool. The nominal (CAD) frame and points arrive with `NOM`; each stationary
 //! `MEASURE` averages the settle window's readings and answers the point in B
-//! (equations 10–11). `FINISH` fits a plane per face, turns the nominal normals onto the
-//! measured ones (least squares), moves the nominal planes' cross point onto the measured
-//! one, and carries the nominal frame along.
+//! (`p_B = p_E + R (o + L d)`, the corrected equation 11). `FINISH` hands the faces to
+//! [`crate::solve::three_plane::solve`]: a plane per face, the rotation nominal → measured
+//! over the three normals (Wahba), the nominal corner moved onto the measured one, the
+//! nominal frame carried along.
 //!
 //! Pure state machine: the data arrive in each call's [`Ctx`].
 
-use super::common::{
-    jv, not_enough, out_of_order, refused, sensor, Ctx, LaserTool, Outcome, Procedure,
-};
+use super::common::{jv, not_enough, out_of_order, refused, sensor, Ctx, Outcome, Procedure};
 use super::config::ProcedureConfig;
-use super::fit::{best_rotation, fit_plane, mean_max, Plane};
-use crate::geometry::{Mat3, Pose, Vec3};
+use crate::geometry::{Pose, Vec3};
 use crate::protocol::reply::ErrorReply;
 use crate::protocol::request::{Nominal, Step};
 use crate::rapid::literal::{format_orient, format_pos};
 use crate::record::Quality;
+use crate::solve::laser_beam::LaserTool;
+use crate::solve::three_plane::{self, ThreePlaneConfig, ThreePlaneInput};
 use serde_json::{json, Value};
 use std::collections::BTreeMap;
 
@@ -52,133 +52,91 @@ impl ThreePlaneRun {
             .collect()
     }
 
-    fn planes(
-        &self,
-        map: &BTreeMap<(u32, u32), Vec3>,
-        what: &str,
-    ) -> Result<Vec<Plane>, ErrorReply> {
-        (1..=FACES)
-            .map(|f| {
-                let pts = Self::face_points(map, f);
-                if pts.len() < 3 {
-                    return Err(not_enough(format!(
-                        "{what} face {f}: {} points, 3 needed",
-                        pts.len()
-                    )));
-                }
-                fit_plane(&pts).map_err(|e| refused(format!("{what} face {f}: {e}")))
-            })
-            .collect()
+    fn faces(&self, map: &BTreeMap<(u32, u32), Vec3>, what: &str) -> Result<[Vec<Vec3>; 3], ErrorReply> {
+        let mut out: [Vec<Vec3>; 3] = Default::default();
+        for (f, slot) in (1..=FACES).zip(out.iter_mut()) {
+            let pts = Self::face_points(map, f);
+            if pts.len() < 3 {
+                return Err(not_enough(format!(
+                    "{what} face {f}: {} points, 3 needed",
+                    pts.len()
+                )));
+            }
+            *slot = pts;
+        }
+        Ok(out)
     }
 
     fn solve(&self, config: &ProcedureConfig) -> Result<Outcome, ErrorReply> {
         let Some(frame) = self.frame else {
             return Err(not_enough("NOM FRAME missing"));
         };
-        let nominal = self.planes(&self.nominal, "nominal")?;
-        let mut measured = self.planes(&self.measured, "measured")?;
-        for (m, n) in measured.iter_mut().zip(&nominal) {
-            if m.normal.dot(&n.normal) < 0.0 {
-                m.normal = -m.normal;
+        let input = ThreePlaneInput {
+            measured: self.faces(&self.measured, "measured")?,
+            nominal: self.faces(&self.nominal, "nominal")?,
+            nominal_frame: frame,
+        };
+        let defaults = ThreePlaneConfig::default();
+        let cfg = ThreePlaneConfig {
+            point_sigma_mm: defaults
+                .point_sigma_mm
+                .max(config.laser_sigma_mm.hypot(config.robot_sigma_mm)),
+            ..defaults
+        };
+        let r = three_plane::solve(&input, &cfg).map_err(|e| refused(format!("three-plane: {e}")))?;
+        // Each measured point against its nominal face carried by the correction: the
+        // workpiece's departure from CAD plus the measurement noise.
+        let mut dists = Vec::new();
+        for (k, face) in input.nominal.iter().enumerate() {
+            let n = face.len().max(1) as f64;
+            let centroid = face.iter().fold(Vec3::zeros(), |a, p| a + p) / n;
+            let c = r.correction.transform_point(&centroid);
+            let normal = plane_normal(face).map(|nn| r.correction.transform_vector(&nn));
+            let Some(normal) = normal else { continue };
+            for m in &input.measured[k] {
+                dists.push(normal.dot(&(m - c)).abs());
             }
         }
-        let normals = |ps: &[Plane]| -> Vec<Vec3> { ps.iter().map(|p| p.normal).collect() };
-        let (nn, mn) = (normals(&nominal), normals(&measured));
-        let (Some(cross_nom), Some(cross_meas)) = (cross_point(&nominal), cross_point(&measured))
-        else {
-            return Err(refused("faces do not meet in one point"));
-        };
-        let independence = face_independence(&nn);
-        if independence < config.min_face_independence {
-            return Err(refused(format!(
-                "face normals nearly coplanar (|det| {independence:.3}); pick 3 independent faces"
-            )));
-        }
-        let rot = best_rotation(&nn, &mn);
-        let trans = cross_meas - rot * cross_nom;
-        let fit = Pose::new(trans, rot);
-        let uframe = fit.compose(&frame);
-        let mut dists = Vec::new();
-        for ((f, _), m) in &self.measured {
-            let Some(np) = nominal.get((*f as usize).wrapping_sub(1)) else {
-                continue;
-            };
-            let n = rot * np.normal;
-            let c = fit.transform_point(&np.centroid);
-            dists.push(n.dot(&(m - c)).abs());
-        }
-        let (mean, max) = mean_max(&dists);
-        let point_sigma = config.laser_sigma_mm.max(config.robot_sigma_mm);
-        let sigma_mm = cross_sigma(&measured, point_sigma).unwrap_or(f64::INFINITY);
-        let sigma_deg = measured
-            .iter()
-            .map(|p| {
-                (p.rms_mm.max(point_sigma) / (p.spread_mm.max(1e-9) * (p.n as f64).sqrt()))
-                    .to_degrees()
-            })
-            .fold(0.0, f64::max);
+        let mean = dists.iter().sum::<f64>() / dists.len().max(1) as f64;
+        let max = dists.iter().copied().fold(0.0, f64::max);
         let mut literals = BTreeMap::new();
-        literals.insert("uframe_trans".to_string(), format_pos(&uframe.trans));
-        literals.insert("uframe_rot".to_string(), format_orient(&uframe.rot));
+        literals.insert("uframe_trans".to_string(), format_pos(&r.frame.trans));
+        literals.insert("uframe_rot".to_string(), format_orient(&r.frame.rot));
+        tracing::info!(
+            step = "finish",
+            corner = ?r.corner,
+            origin_sigma_mm = r.origin_sigma_mm,
+            angle_sigma_deg = r.angle_sigma_deg,
+            "work object solved"
+        );
         Ok(Outcome {
             literals,
             quality: Quality {
                 mean_error_mm: mean,
                 max_error_mm: max,
-                sigma_mm,
-                sigma_deg: Some(sigma_deg),
+                sigma_mm: r.origin_sigma_mm,
+                sigma_deg: Some(r.angle_sigma_deg),
                 ok: true,
                 reasons: vec![],
             },
             diagnostics: json!({
-                "cross_nominal": jv(&cross_nom),
-                "cross_measured": jv(&cross_meas),
-                "face_independence": independence,
-                "faces": measured.iter().map(|p| json!({
-                    "normal": jv(&p.normal), "rms_mm": p.rms_mm, "max_mm": p.max_mm, "n": p.n,
-                })).collect::<Vec<_>>(),
+                "corner_nominal": jv(&r.nominal_corner),
+                "corner_measured": jv(&r.corner),
+                "corner_sigma_mm": r.corner_sigma_mm,
+                "plane_rms_mm": r.plane_rms_mm,
+                "plane_max_mm": r.plane_max_mm,
+                "face_angles_deg": r.face_angles_deg,
+                "face_angle_errors_deg": r.face_angle_errors_deg,
+                "normal_misfit_deg": r.normal_misfit_deg,
                 "residuals_mm": dists,
             }),
         })
     }
 }
 
-/// |det| of the three unit normals: 1 for orthogonal faces, 0 for a common direction.
-fn face_independence(n: &[Vec3]) -> f64 {
-    match n {
-        [a, b, c] => a.dot(&b.cross(c)).abs(),
-        _ => 0.0,
-    }
-}
-
-fn normal_matrix(ps: &[Plane]) -> Option<Mat3> {
-    match ps {
-        [a, b, c] => Some(Mat3::from_rows(&[
-            a.normal.transpose(),
-            b.normal.transpose(),
-            c.normal.transpose(),
-        ])),
-        _ => None,
-    }
-}
-
-/// The point on all three planes.
-fn cross_point(ps: &[Plane]) -> Option<Vec3> {
-    let n = normal_matrix(ps)?;
-    let d = Vec3::from_iterator(ps.iter().map(|p| p.normal.dot(&p.centroid)));
-    let x = n.try_inverse()? * d;
-    x.iter().all(|v| v.is_finite()).then_some(x)
-}
-
-/// 1σ of the cross point (largest axis) from each plane's offset uncertainty.
-fn cross_sigma(ps: &[Plane], point_sigma: f64) -> Option<f64> {
-    let inv = normal_matrix(ps)?.try_inverse()?;
-    let var = Mat3::from_diagonal(&Vec3::from_iterator(
-        ps.iter()
-            .map(|p| p.rms_mm.max(point_sigma).powi(2) / p.n as f64),
-    ));
-    let cov = inv * var * inv.transpose();
-    Some((0..3).map(|i| cov[(i, i)]).fold(0.0, f64::max).sqrt())
+/// The unit normal of a face's nominal points (the solver has checked them planar).
+fn plane_normal(points: &[Vec3]) -> Option<Vec3> {
+    crate::solve::plane::fit_plane(points).ok().map(|p| p.normal)
 }
 
 impl Procedure for ThreePlaneRun {
@@ -281,7 +239,7 @@ impl Procedure for ThreePlaneRun {
             .track
             .pose_at((t0 + t1) / 2)
             .map_err(|e| sensor(format!("measure: {e}")))?;
-        let point = self.tool.hit(&mid, mean);
+        let point = self.tool.point_in_base(&mid, mean);
         self.measured.insert((face, index), point);
         self.scatter.insert((face, index), sd);
         Ok(format_pos(&point))

@@ -3,18 +3,20 @@
 //! Each `END LOOP` solves the loop's eight edges for the flange position with the rod
 //! axis through the crossing (4.4.1.2); loops 2 (re-centred) and 3 (lifted) give the rod
 //! axis in E. Each `END TIP` takes the flange pose when the last beam cleared during the
-//! lift along the axis, and moves it back along the axis by the recovery of equation 12
-//! (the tip centre stands `r·cos(angle 1)` above the beams when the rim clears, angle 1
-//! between the axis and the beam plane). `FINISH` is the four-point solve over the tips:
-//! the TCP in E and the crossing in B.
+//! lift along the axis, and moves it back along the axis by the exact recovery
+//! ([`ushape::recovery_exact`]: the tip centre is `r·|cot φ|` past the crossing when a beam
+//! at angle `φ` to the axis clears; the larger of the two beams' values, the beam that
+//! clears last). Equation 12, `r·cos(angle)`, is its small-tilt form and is not used.
+//! `FINISH` is the four-point solve over the tips: the TCP in E and the crossing in B.
 //!
 //! Pure state machine: the data arrive in each call's [`Ctx`].
 
 use super::common::{
     jv, last_clear, not_enough, out_of_order, refused, solve_loop, Ctx, LoopFix, Outcome, Procedure,
 };
+use crate::solve::ushape;
 use super::config::ProcedureConfig;
-use crate::geometry::{rot_with_z_along, Pose, Rot, Vec3};
+use crate::geometry::{rot_with_z_along, Pose, Vec3};
 use crate::protocol::reply::{figure, ErrorReply};
 use crate::protocol::request::{Nominal, Step};
 use crate::rapid::literal::{format_orient, format_pos};
@@ -28,10 +30,9 @@ pub const AXIS_LOOPS: usize = 3;
 /// Fewest tip orientations for `FINISH`.
 pub const MIN_TIPS: usize = 4;
 
-#[derive(Debug, Clone, Copy)]
+#[derive(Debug, Clone)]
 struct LoopRec {
     fix: LoopFix,
-    rot: Rot,
 }
 
 #[derive(Debug, Clone, Copy)]
@@ -54,6 +55,7 @@ enum Phase {
 struct Axis {
     in_e: Vec3,
     plane_up_b: Vec3,
+    beam_dirs_b: [Vec3; 2],
     lift_mm: f64,
 }
 
@@ -87,28 +89,34 @@ impl UshapeToolRun {
 
     fn end_loop(&mut self, ctx: &Ctx) -> Result<String, ErrorReply> {
         let fix = solve_loop(ctx)?;
-        let Some(rot) = ctx.track.pose_at(fix.mids[0].blocked).ok().map(|p| p.rot) else {
-            return Err(not_enough("loop: no pose at its first edge"));
-        };
         tracing::info!(
             step = "loop",
             n = self.loops.len() + 1,
-            beam_angle_deg = fix.closest.angle_deg,
-            skew_mm = fix.closest.distance,
+            crossing = ?fix.crossing(),
+            beam_angle_deg = fix.result.beam_angle_deg,
+            skew_mm = fix.result.offset_mm,
+            chords_mm = ?fix.result.chords_mm,
             "loop solved"
         );
-        self.loops.push(LoopRec { fix, rot });
+        let at = fix.crossing();
+        self.loops.push(LoopRec { fix });
         if self.loops.len() == AXIS_LOOPS {
-            self.axis = Some(self.axis_from_loops()?);
+            match self.axis_from_loops() {
+                Ok(a) => self.axis = Some(a),
+                Err(e) => {
+                    self.loops.pop();
+                    return Err(e);
+                }
+            }
         }
-        Ok(format_pos(&fix.closest.midpoint))
+        Ok(format_pos(&at))
     }
 
     fn axis_from_loops(&self) -> Result<Axis, ErrorReply> {
         let [first, .., second, third] = self.loops.as_slice() else {
             return Err(not_enough("three loops needed for the axis"));
         };
-        let (f2, f3) = (second.fix.closest.midpoint, third.fix.closest.midpoint);
+        let (f2, f3) = (second.fix.crossing(), third.fix.crossing());
         let lift = f3 - f2;
         if lift.norm() < 5.0 {
             return Err(refused(format!(
@@ -116,18 +124,16 @@ impl UshapeToolRun {
                 lift.norm()
             )));
         }
-        let mut up = first.fix.lines[0]
-            .dir
-            .cross(&first.fix.lines[1].dir)
-            .normalize();
+        let mut up = first.fix.plane_normal;
         if up.dot(&lift) < 0.0 {
             up = -up;
         }
         // The axis crossing the beams moves toward the tip as the flange rises.
         let dir_b = -lift.normalize();
         Ok(Axis {
-            in_e: third.rot.inverse() * dir_b,
+            in_e: third.fix.rot.inverse() * dir_b,
             plane_up_b: up,
+            beam_dirs_b: first.fix.result.beam_dirs,
             lift_mm: lift.norm(),
         })
     }
@@ -146,9 +152,13 @@ impl UshapeToolRun {
             )));
         }
         let tilt_deg = cos_tilt.acos().to_degrees();
-        let angle1 = 90.0 - tilt_deg;
-        let recovery_mm = super::calc::recovery_eq12(angle1, radius);
-        let corrected = Pose::new(raw.trans + axis_b * (recovery_mm / cos_tilt), raw.rot);
+        let mut recovery_mm = 0.0f64;
+        for beam in &axis.beam_dirs_b {
+            let s = ushape::recovery_exact(&axis_b, beam, radius)
+                .map_err(|e| refused(format!("tip recovery: {e}")))?;
+            recovery_mm = recovery_mm.max(s);
+        }
+        let corrected = Pose::new(raw.trans + axis_b * recovery_mm, raw.rot);
         tracing::info!(step = "tip", tilt_deg, recovery_mm, "tip found");
         self.tips.push(TipRec {
             raw,
@@ -310,10 +320,11 @@ impl Procedure for UshapeToolRun {
         json!({
             "radius_mm": self.radius_mm,
             "loops": self.loops.iter().map(|l| json!({
-                "crossing_flange": jv(&l.fix.closest.midpoint),
-                "skew_mm": l.fix.closest.distance,
-                "beam_angle_deg": l.fix.closest.angle_deg,
-                "mids": l.fix.mids.iter().map(|m| json!({"beam": m.beam, "mid": jv(&m.mid)})).collect::<Vec<_>>(),
+                "crossing_flange": jv(&l.fix.crossing()),
+                "skew_mm": l.fix.result.offset_mm,
+                "beam_angle_deg": l.fix.result.beam_angle_deg,
+                "chords_mm": l.fix.result.chords_mm,
+                "mids": l.fix.mids.iter().map(|(b, m)| json!({"beam": b, "mid": jv(m)})).collect::<Vec<_>>(),
             })).collect::<Vec<_>>(),
             "tips": self.tips.iter().map(|t| json!({
                 "raw": jv(&t.raw.trans),

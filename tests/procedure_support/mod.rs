@@ -78,14 +78,23 @@ impl Cell {
 
     /// Runs a motion of `dur_ms` (1 ms ticks): `path(u)` for u in 0..=1 gives the flange
     /// pose; `sensor(t, pose, cell)` may feed sensor events. P samples every 4 ms arrive
-    /// 7 ms after they were taken.
+    /// 7 ms after they were taken. The robot first stands at `path(0)` for 20 ms (it got
+    /// there by a transfer move): the pose stream never jumps inside a motion's
+    /// interpolation reach.
     pub fn motion(
         &mut self,
         dur_ms: i64,
         path: impl Fn(f64) -> Pose,
         mut sensor: impl FnMut(Nanos, &Pose, &mut Cell),
     ) {
-        let t0 = self.now;
+        let lead = self.now;
+        for k in 0..5 {
+            let t = lead + 4 * k * MS;
+            self.now = t + LINK_MS * MS;
+            let line = self.pose_line(t, &path(0.0));
+            self.send(&line);
+        }
+        let t0 = lead + 20 * MS;
         for k in 0..=dur_ms {
             let t = t0 + k * MS;
             let pose = path(k as f64 / dur_ms as f64);
