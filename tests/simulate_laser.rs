@@ -59,7 +59,7 @@ fn three_plane_meets_its_limits() {
 }
 
 #[test]
-#[ignore = "the engine does not implement blisk yet (ERR 414)"]
+#[ignore = "needs laser-tool to succeed first (see laser_tool_meets_its_limits)"]
 fn blisk_meets_its_limits() {
     for seed in [21, 22] {
         let reports = run("blisk", seed);

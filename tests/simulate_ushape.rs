@@ -3,7 +3,7 @@
 //!
 //! The limits are the issue's: ushape-tool within 0.05 mm of the true rod TCP in 60 s,
 //! ushape-object within 0.05 mm and 0.1° in 30 s. The precision tests are ignored until
-//! the engine meets them (figures in docs/virtual-cell.md); the run itself is checked.
+//! the chain meets them (figures in docs/virtual-cell.md); the runs themselves are checked.
 
 use cellcal::cli::simulate::{simulate, SimulateArgs};
 use cellcal::sim::cell::ProcedureReport;
@@ -47,7 +47,7 @@ fn ushape_tool_runs_to_a_saved_result_within_its_time() {
 }
 
 #[test]
-#[ignore = "engine result is 1.3 mm off (≈ rod radius × sin(tip tilt): recovery); limit 0.05 mm"]
+#[ignore = "TCP 0.3-1.8 mm off along the rod axis (docs/virtual-cell.md); limit 0.05 mm"]
 fn ushape_tool_meets_the_precision_limit_at_full_speed() {
     for seed in [11, 12, 13] {
         for speed in [300.0, 500.0] {
@@ -61,7 +61,28 @@ fn ushape_tool_meets_the_precision_limit_at_full_speed() {
 }
 
 #[test]
-#[ignore = "the engine does not implement ushape-object yet (ERR 414)"]
+fn ushape_object_runs_after_its_prerequisite_within_its_time() {
+    let reports = run("ushape-object", 12, None);
+    let names: Vec<&str> = reports.iter().map(|r| r.name.as_str()).collect();
+    assert_eq!(
+        names,
+        ["ushape-tool", "ushape-object"],
+        "prerequisite first"
+    );
+    let r = &reports[1];
+    assert!(r.ok, "not applied: {}", r.reply);
+    assert!(
+        r.duration_s > 1.0 && r.duration_s <= 30.0,
+        "{} s",
+        r.duration_s
+    );
+    let err = r.position_error_mm.expect("scored against the truth");
+    assert!(err < 3.0, "position error {err} mm");
+    assert!(r.angle_error_deg.expect("axis scored") < 2.0);
+}
+
+#[test]
+#[ignore = "tip 0.2-1.9 mm off along the axis (docs/virtual-cell.md); limit 0.05 mm, 0.1 deg"]
 fn ushape_object_meets_its_limits() {
     for seed in [11, 12] {
         let reports = run("ushape-object", seed, Some(400.0));

@@ -102,10 +102,14 @@ pub fn run(procedure: &str, args: &EvalCellArgs) -> Result<(), CliError> {
                 .collect()
         };
         let (pm, px) = summary(&of(&|r| r.position_error_mm));
-        let (cm, cx) = summary(&of(&|r| r.crossing_error_mm));
-        println!(
-            "speed {speed:.0} mm/s: position mean {pm:.4} max {px:.4} mm; crossing mean {cm:.4} max {cx:.4} mm"
-        );
+        let crossings = of(&|r| r.crossing_error_mm);
+        let crossing = if crossings.is_empty() {
+            String::new()
+        } else {
+            let (cm, cx) = summary(&crossings);
+            format!("; crossing mean {cm:.4} max {cx:.4} mm")
+        };
+        println!("speed {speed:.0} mm/s: position mean {pm:.4} max {px:.4} mm{crossing}");
     }
     Ok(())
 }

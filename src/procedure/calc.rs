@@ -7,14 +7,14 @@
 
 use super::common::refused;
 use super::config::ProcedureConfig;
-use crate::solve::circle::fit_circle;
-use crate::solve::ushape;
 use crate::geometry::{rot_with_z_along, Pose, Vec3};
 use crate::protocol::reply::{figure, ErrorReply};
 use crate::protocol::request::CalcOp;
 use crate::rapid::literal::{format_orient, format_pos};
 use crate::record::Quality;
+use crate::solve::circle::fit_circle;
 use crate::solve::fourpoint::{self, FourPointConfig};
+use crate::solve::ushape;
 use std::collections::BTreeMap;
 
 /// Most points or poses a stack holds.

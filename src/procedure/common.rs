@@ -8,12 +8,12 @@
 use super::config::ProcedureConfig;
 use crate::align::Aligner;
 use crate::geometry::{Pose, Rot, Vec3};
-use crate::solve::edge::{detect_edge, EdgeConfig, EdgeResult};
-use crate::solve::ushape::{self, LoopEdge, LoopResult, UshapeError};
 use crate::protocol::reply::ErrorReply;
 use crate::protocol::request::{Nominal, Step};
 use crate::record::Quality;
 use crate::sensor::{BeamState, EdgeEvent, LaserReading};
+use crate::solve::edge::{detect_edge, EdgeConfig, EdgeResult};
+use crate::solve::ushape::{self, LoopEdge, LoopResult, UshapeError};
 use crate::time::{from_ms, Nanos};
 use serde_json::{json, Value};
 use std::collections::BTreeMap;

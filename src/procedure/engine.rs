@@ -11,8 +11,8 @@
 //! Pure: the time comes in with every call; results leave as [`Effect`]s. No socket, file
 //! or clock here.
 
-use super::calc::Calculator;
 use super::blisk::BliskRun;
+use super::calc::Calculator;
 use super::common::{Ctx, Outcome, Procedure};
 use super::config::ProcedureConfig;
 use super::laser_tool::LaserToolRun;
@@ -27,8 +27,8 @@ use crate::protocol::request::{parse, ProcedureKind, Request};
 use crate::protocol::PROTOCOL_VERSION;
 use crate::rapid::literal::{parse_orient, parse_pos};
 use crate::record::{CalibrationRecord, Quality};
-use crate::solve::laser_beam::LaserTool;
 use crate::sensor::{BeamState, EdgeEvent, LaserReading};
+use crate::solve::laser_beam::LaserTool;
 use crate::time::{from_ms, from_secs, Nanos};
 use serde_json::{json, Value};
 use std::collections::{BTreeMap, HashMap, VecDeque};
@@ -339,13 +339,19 @@ impl Engine {
         match self.track.push_sample(t_ms, now, pose) {
             Ok(()) => {}
             Err(AlignError::NotIncreasing { ctrl_ms, last_ms }) => {
-                tracing::debug!(ctrl_ms, last_ms, "pose sample not after the previous: ignored");
+                tracing::debug!(
+                    ctrl_ms,
+                    last_ms,
+                    "pose sample not after the previous: ignored"
+                );
                 return Ok(());
             }
             Err(e) => return Err(ErrorReply::new(406, format!("P: {e}"))),
         }
         let samples = self.track.samples();
-        let excess = samples.len().saturating_sub(self.config.sample_capacity.max(16));
+        let excess = samples
+            .len()
+            .saturating_sub(self.config.sample_capacity.max(16));
         if excess > 64 {
             let keep_from = samples
                 .get(excess)
@@ -414,7 +420,11 @@ impl Engine {
     }
 
     /// A stored `ushape-tool` record's point literal `key`.
-    fn utool_point(&self, name: &str, key: &str) -> Result<(crate::geometry::Vec3, f64), ErrorReply> {
+    fn utool_point(
+        &self,
+        name: &str,
+        key: &str,
+    ) -> Result<(crate::geometry::Vec3, f64), ErrorReply> {
         let rec = self.latest("ushape-tool", name)?;
         let p = rec
             .literals

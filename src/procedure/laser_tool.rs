@@ -169,7 +169,11 @@ impl LaserToolRun {
         let point_sigma = config.laser_sigma_mm.max(config.robot_sigma_mm);
         let centre_sigma = circles
             .iter()
-            .map(|c| c.center_sigma_mm.unwrap_or(0.0).max(c.center_dilution * point_sigma))
+            .map(|c| {
+                c.center_sigma_mm
+                    .unwrap_or(0.0)
+                    .max(c.center_dilution * point_sigma)
+            })
             .fold(0.0, f64::max);
         let cfg = LaserBeamConfig {
             standoff_mm: self.standoff_mm,

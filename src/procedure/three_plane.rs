@@ -52,7 +52,11 @@ impl ThreePlaneRun {
             .collect()
     }
 
-    fn faces(&self, map: &BTreeMap<(u32, u32), Vec3>, what: &str) -> Result<[Vec<Vec3>; 3], ErrorReply> {
+    fn faces(
+        &self,
+        map: &BTreeMap<(u32, u32), Vec3>,
+        what: &str,
+    ) -> Result<[Vec<Vec3>; 3], ErrorReply> {
         let mut out: [Vec<Vec3>; 3] = Default::default();
         for (f, slot) in (1..=FACES).zip(out.iter_mut()) {
             let pts = Self::face_points(map, f);
@@ -83,7 +87,8 @@ impl ThreePlaneRun {
                 .max(config.laser_sigma_mm.hypot(config.robot_sigma_mm)),
             ..defaults
         };
-        let r = three_plane::solve(&input, &cfg).map_err(|e| refused(format!("three-plane: {e}")))?;
+        let r =
+            three_plane::solve(&input, &cfg).map_err(|e| refused(format!("three-plane: {e}")))?;
         // Each measured point against its nominal face carried by the correction: the
         // workpiece's departure from CAD plus the measurement noise.
         let mut dists = Vec::new();
@@ -136,7 +141,9 @@ impl ThreePlaneRun {
 
 /// The unit normal of a face's nominal points (the solver has checked them planar).
 fn plane_normal(points: &[Vec3]) -> Option<Vec3> {
-    crate::solve::plane::fit_plane(points).ok().map(|p| p.normal)
+    crate::solve::plane::fit_plane(points)
+        .ok()
+        .map(|p| p.normal)
 }
 
 impl Procedure for ThreePlaneRun {

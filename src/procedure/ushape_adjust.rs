@@ -116,7 +116,14 @@ impl UshapeAdjustRun {
             )));
         }
         let point = mid + up * rise;
-        tracing::info!(step = "lift", n = i + 1, beam, rise_mm = rise, drift_mm = drift, "beam cleared");
+        tracing::info!(
+            step = "lift",
+            n = i + 1,
+            beam,
+            rise_mm = rise,
+            drift_mm = drift,
+            "beam cleared"
+        );
         open.lifted.push(point);
         Ok(format_pos(&pose.trans))
     }
@@ -141,8 +148,8 @@ impl UshapeAdjustRun {
             ([a, b], [c, d]) => [[*a, *b], [*c, *d]],
             _ => return Err(not_enough("a round needs two lifts on each beam")),
         };
-        let lines = ushape::beams_from_midpoints(&points)
-            .map_err(|e| refused(format!("round: {e}")))?;
+        let lines =
+            ushape::beams_from_midpoints(&points).map_err(|e| refused(format!("round: {e}")))?;
         let up = open.fix.plane_normal;
         let d = lines.crossing_flange - open.fix.crossing();
         let consistency_mm = (d - up * up.dot(&d)).norm();

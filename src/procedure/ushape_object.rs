@@ -154,7 +154,10 @@ impl UshapeObjectRun {
             }
             Mount::Fixed => {
                 let normal_e = first.rot.inverse() * up;
-                (lift_dir_b, orientation_putting(&first.rot, &normal_e, &lift_dir_b)?)
+                (
+                    lift_dir_b,
+                    orientation_putting(&first.rot, &normal_e, &lift_dir_b)?,
+                )
             }
         };
         tracing::info!(
@@ -195,7 +198,9 @@ impl UshapeObjectRun {
             .velocity_at(stamp)
             .map_err(|e| super::common::sensor(format!("tip: {e}")))?;
         let Some(motion_dir) = motion.try_normalize(1e-9) else {
-            return Err(not_enough("tip: the flange stood still when the beams cleared"));
+            return Err(not_enough(
+                "tip: the flange stood still when the beams cleared",
+            ));
         };
         let motion_angle_deg = motion_dir.angle(&axis.lift_dir_b).to_degrees();
         if motion_angle_deg > MAX_TIP_MOTION_DEG {

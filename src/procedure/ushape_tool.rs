@@ -14,7 +14,6 @@
 use super::common::{
     jv, last_clear, not_enough, out_of_order, refused, solve_loop, Ctx, LoopFix, Outcome, Procedure,
 };
-use crate::solve::ushape;
 use super::config::ProcedureConfig;
 use crate::geometry::{rot_with_z_along, Pose, Vec3};
 use crate::protocol::reply::{figure, ErrorReply};
@@ -22,6 +21,7 @@ use crate::protocol::request::{Nominal, Step};
 use crate::rapid::literal::{format_orient, format_pos};
 use crate::record::Quality;
 use crate::solve::fourpoint::{self, FourPointConfig};
+use crate::solve::ushape;
 use serde_json::{json, Value};
 use std::collections::BTreeMap;
 
