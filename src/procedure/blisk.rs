@@ -9,13 +9,25 @@
 //! frame with [`crate::solve::blisk::solve`]: origin at the centre, z along the circle's
 //! normal (signed like the nominal z), x from the nominal frame.
 //!
-//! On the vertical wall of the hole the two-line crossing lands about half a laser spot
-//! beyond the wall, the same for every point: it biases the fitted radius, not the centre.
+//! The edge is the first one after the hole: the scan must start with readings that are
+//! missing or above the threshold (the table), and the edge is looked for in the
+//! [`EDGE_WINDOW_MM`] after the first accepted reading. Two cases:
+//! - the report's (Figure 40): readings on the wall's blur ramp fall under the threshold,
+//!   and the two-line crossing of ramp and flat is the edge. On a vertical wall it lands
+//!   about half a laser spot beyond the wall, the same for every point: it biases the
+//!   fitted radius, not the centre.
+//! - a sensor whose range ends before the table (the CD33-85 at 80 mm over a 30 mm step):
+//!   no ramp, the readings go straight from "out of range" to the flat. The edge is then
+//!   the step, midway between the last rejected and the first accepted reading, its
+//!   reading the flat's line there; the spot's partial cover biases it the same way.
 //! A nominal radius (`NOM RADIUS`) is therefore checked with the solver's 1 mm tolerance.
 //!
 //! Pure state machine: the data arrive in each call's [`Ctx`]; no I/O, no clock.
 
-use super::common::{jv, not_enough, out_of_order, refused, scan_edge, Ctx, Outcome, Procedure};
+use super::common::{
+    edge_config, jv, not_enough, out_of_order, refused, scan_profile, Ctx, Outcome, Procedure,
+    Profile,
+};
 use super::config::ProcedureConfig;
 use crate::geometry::{Pose, Vec3};
 use crate::protocol::reply::{figure, ErrorReply};
@@ -23,6 +35,7 @@ use crate::protocol::request::{Nominal, Step};
 use crate::rapid::literal::{format_orient, format_pos};
 use crate::record::Quality;
 use crate::solve::blisk::{self, BliskConfig};
+use crate::solve::edge::detect_edge;
 use crate::solve::laser_beam::LaserTool;
 use serde_json::{json, Value};
 use std::collections::BTreeMap;
@@ -31,6 +44,106 @@ use std::collections::BTreeMap;
 pub const MIN_SCANS: usize = 3;
 /// Most scans a run takes.
 pub const MAX_SCANS: usize = 64;
+/// Travel after the first accepted reading in which the inner edge is looked for, mm
+/// (shorter than the flat ring beside the hole).
+pub const EDGE_WINDOW_MM: f64 = 3.0;
+/// Rejected readings (missing or above the threshold) that must precede the edge.
+pub const MIN_HOLE_READINGS: usize = 3;
+
+/// How an edge was found.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum EdgeMethod {
+    /// The two-line crossing of the wall's ramp and the flat.
+    TwoLine,
+    /// The step from rejected to accepted readings.
+    Step,
+}
+
+/// The inner edge of one scan.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct InnerEdge {
+    /// Travel along the scan, mm.
+    pub s: f64,
+    /// The reading at the edge, mm.
+    pub reading_mm: f64,
+    /// 1σ of `s`, mm.
+    pub sigma_s_mm: f64,
+    /// Which method gave it.
+    pub method: EdgeMethod,
+}
+
+/// Finds the inner edge in a scan that starts inside the hole (see the module docs).
+pub fn inner_edge(
+    profile: &Profile,
+    config: &ProcedureConfig,
+    threshold_mm: f64,
+) -> Result<InnerEdge, ErrorReply> {
+    let accepted = |r: &Option<f64>| r.is_some_and(|v| v <= threshold_mm);
+    let Some(first) = profile.r.iter().position(accepted) else {
+        return Err(not_enough(format!(
+            "blisk scan: no reading at or below {threshold_mm} mm; redo the scan"
+        )));
+    };
+    if first < MIN_HOLE_READINGS {
+        return Err(not_enough(
+            "blisk scan: it must start inside the hole (the table or no reading first)",
+        ));
+    }
+    let (Some(&s_first), Some(&s_before)) = (profile.s.get(first), profile.s.get(first - 1))
+    else {
+        return Err(not_enough("blisk scan: too short"));
+    };
+    let end = profile.s.partition_point(|v| *v <= s_first + EDGE_WINDOW_MM);
+    let (Some(s_win), Some(r_win)) = (profile.s.get(first..end), profile.r.get(first..end))
+    else {
+        return Err(not_enough("blisk scan: too short"));
+    };
+    let cfg = edge_config(config, Some(threshold_mm));
+    if let Ok(e) = detect_edge(s_win, r_win, &cfg) {
+        if e.slopes[0].abs() > 1.0 {
+            return Ok(InnerEdge {
+                s: e.edge_s,
+                reading_mm: e.edge_reading,
+                sigma_s_mm: e.sigma_s,
+                method: EdgeMethod::TwoLine,
+            });
+        }
+    }
+    let flat: Vec<(f64, f64)> = s_win
+        .iter()
+        .zip(r_win)
+        .filter_map(|(s, r)| r.filter(|v| *v <= threshold_mm).map(|v| (*s, v)))
+        .collect();
+    if flat.len() < config.min_readings.max(3) {
+        return Err(not_enough(format!(
+            "blisk scan: {} readings on the flat after the edge; redo the scan slower",
+            flat.len()
+        )));
+    }
+    let s_edge = (s_before + s_first) / 2.0;
+    let reading_mm = line_value_at(&flat, s_edge)
+        .ok_or_else(|| not_enough("blisk scan: the flat after the edge has no extent"))?;
+    Ok(InnerEdge {
+        s: s_edge,
+        reading_mm,
+        sigma_s_mm: (s_first - s_before) / 12f64.sqrt(),
+        method: EdgeMethod::Step,
+    })
+}
+
+/// The least-squares line through `(s, r)` evaluated at `s0`.
+fn line_value_at(pts: &[(f64, f64)], s0: f64) -> Option<f64> {
+    let n = pts.len() as f64;
+    let ms = pts.iter().map(|p| p.0).sum::<f64>() / n;
+    let mr = pts.iter().map(|p| p.1).sum::<f64>() / n;
+    let sss: f64 = pts.iter().map(|p| (p.0 - ms).powi(2)).sum();
+    if sss.is_nan() || sss <= 1e-12 {
+        return None;
+    }
+    let slope = pts.iter().map(|p| (p.0 - ms) * (p.1 - mr)).sum::<f64>() / sss;
+    let v = mr + slope * (s0 - ms);
+    v.is_finite().then_some(v)
+}
 
 #[derive(Debug, Clone)]
 struct EdgePoint {
@@ -38,7 +151,7 @@ struct EdgePoint {
     flange: Pose,
     reading_mm: f64,
     sigma_s_mm: f64,
-    rms_mm: [f64; 2],
+    method: EdgeMethod,
     invalid: usize,
 }
 
@@ -65,9 +178,13 @@ impl BliskRun {
     }
 
     fn end_scan(&mut self, ctx: &Ctx) -> Result<String, ErrorReply> {
-        let found = scan_edge(ctx, Some(ctx.config.blisk_threshold_mm))?;
-        let reading_mm = found.edge.edge_reading;
-        let point_b = self.tool.point_in_base(&found.flange, reading_mm);
+        let profile = scan_profile(ctx)?;
+        let edge = inner_edge(&profile, ctx.config, ctx.config.blisk_threshold_mm)?;
+        let Some(flange) = profile.pose_at_s(edge.s) else {
+            return Err(not_enough("blisk scan: edge outside the sampled poses"));
+        };
+        let reading_mm = edge.reading_mm;
+        let point_b = self.tool.point_in_base(&flange, reading_mm);
         if !point_b.iter().all(|v| v.is_finite()) {
             return Err(refused("blisk scan: the edge point is not finite"));
         }
@@ -76,18 +193,18 @@ impl BliskRun {
             n = self.points.len() + 1,
             point = ?point_b,
             reading_mm,
-            sigma_s_mm = found.edge.sigma_s,
-            rms_mm = ?found.edge.rms_mm,
-            valid = found.edge.n_valid,
+            sigma_s_mm = edge.sigma_s_mm,
+            method = ?edge.method,
+            valid = profile.valid(),
             "blisk edge point"
         );
         self.points.push(EdgePoint {
             point_b,
-            flange: found.flange,
+            flange,
             reading_mm,
-            sigma_s_mm: found.edge.sigma_s,
-            rms_mm: found.edge.rms_mm,
-            invalid: found.invalid,
+            sigma_s_mm: edge.sigma_s_mm,
+            method: edge.method,
+            invalid: profile.invalid,
         });
         Ok(format_pos(&point_b))
     }
@@ -238,7 +355,7 @@ impl Procedure for BliskRun {
                 "flange": jv(&p.flange.trans),
                 "reading_mm": p.reading_mm,
                 "sigma_s_mm": p.sigma_s_mm,
-                "edge_rms_mm": p.rms_mm,
+                "method": format!("{:?}", p.method),
                 "invalid_readings": p.invalid,
             })).collect::<Vec<_>>(),
         })

@@ -3,6 +3,8 @@
 //! let each test feed laser readings and beam edges computed from known geometry.
 #![allow(dead_code)]
 
+pub mod sim;
+
 use cellcal::geometry::{Pose, Rot, Vec3};
 use cellcal::procedure::config::ProcedureConfig;
 use cellcal::procedure::engine::{Effect, Engine, Response};
@@ -29,8 +31,13 @@ pub struct Cell {
 
 impl Cell {
     pub fn new(config: ProcedureConfig, seed: u64) -> Self {
+        Self::with_known(config, seed, vec![])
+    }
+
+    /// A cell whose engine knows these stored calibrations.
+    pub fn with_known(config: ProcedureConfig, seed: u64, known: Vec<CalibrationRecord>) -> Self {
         let mut c = Self {
-            engine: Engine::new(config, vec![]),
+            engine: Engine::new(config, known),
             now: 1_000 * MS,
             rng: ChaCha8Rng::seed_from_u64(seed),
             edge_seq: 0,
@@ -65,6 +72,15 @@ impl Cell {
 
     pub fn wait_ms(&mut self, ms: i64) {
         self.now += ms * MS;
+    }
+
+    /// Sends the controller's `P` line for pose `p` taken at daemon time `t`; it arrives
+    /// 7 ms later.
+    pub fn send_pose(&mut self, t: Nanos, p: &Pose) {
+        self.now = self.now.max(t + LINK_MS * MS);
+        let line = self.pose_line(t, p);
+        let r = self.send(&line);
+        assert_eq!(r, "OK", "{line}");
     }
 
     fn pose_line(&self, t: Nanos, p: &Pose) -> String {
