@@ -335,3 +335,62 @@ fn calculator_tcp_answers_table5() {
         .reply
         .starts_with("OK mean="));
 }
+
+/// The whole procedure against the beam physics of a drawn cell: the real U-tool (beams
+/// 40 µm apart, tilted, hysteresis, response), the real rod (tilted, off-centre), the
+/// robot's own trajectory (repeatability, acceleration). Nothing here shares the
+/// procedure's model.
+#[test]
+fn ushape_tool_from_the_beam_physics() {
+    use cellcal::sim::truth::Truth;
+    use procedure_support::sim::SimCell;
+    use procedure_support::utool::{run_loop, run_move, Blocker};
+    for seed in [4u64, 9] {
+        let (truth, nominal) = Truth::draw(seed);
+        let (cross_true, _) = truth.utool.crossing().expect("crossing");
+        let rod = truth.rod;
+        let down = rot_from_euler_zyx_deg(0.0, 180.0, 0.0);
+        // Flange 70 mm above the crossing: the nominal tip 30 mm below the beams.
+        let above = |p: Vec3| p + Vec3::z() * 70.0;
+        let start = Pose::new(above(nominal.utool.crossing) + Vec3::z() * 30.0, down);
+        let mut sim = SimCell::new(Cell::new(ProcedureConfig::default(), seed), start, seed);
+        let (u, b) = (truth.utool, Blocker::OnFlange(rod));
+        sim.cell.ok("START ushape-tool rodtool");
+        sim.cell.ok(&format!("NOM RADIUS {}", rod.radius));
+        let c1 = above(nominal.utool.crossing);
+        let r1 = run_loop(&mut sim, &u, &b, 1, c1, down, Vec3::x(), Vec3::z());
+        let f1 = pos(r1.trim_start_matches("OK "));
+        let r2 = run_loop(&mut sim, &u, &b, 2, f1, down, Vec3::x(), Vec3::z());
+        let f2 = pos(r2.trim_start_matches("OK "));
+        let c3 = f2 + Vec3::z() * 20.0;
+        let r3 = run_loop(&mut sim, &u, &b, 3, c3, down, Vec3::x(), Vec3::z());
+        assert!(r3.starts_with("OK ["), "seed {seed}: {r3}");
+        let axis_rot = procedure_support::orient(&sim.cell.ok("GET axis_rot"));
+        let axis_truth = rod.dir_e;
+        let ang = cellcal::geometry::angle_between_vectors_deg(&(axis_rot * Vec3::z()), &axis_truth);
+        assert!(ang < 0.2, "seed {seed}: axis off by {ang:.3} deg");
+        // Tips: the rod tilted about 10 degrees four ways, its tip lifted along the axis
+        // from 8 mm below the crossing to 8 mm above.
+        for (k, (rz, ry, rx)) in [(0.0, 0.0, 10.0), (0.0, 10.0, 0.0), (0.0, -8.0, 6.0), (0.0, 6.0, -9.0), (45.0, -9.0, -5.0)]
+            .iter()
+            .enumerate()
+        {
+            let rot = rot_from_euler_zyx_deg(*rz, *ry, *rx) * down;
+            let axis_b = rot * rod.dir_e;
+            let flange_for_tip = |tip: Vec3| Pose::new(tip - rot * rod.tip_e, rot);
+            let from = flange_for_tip(cross_true + axis_b * 8.0);
+            let to = flange_for_tip(cross_true - axis_b * 8.0);
+            let r = run_move(&mut sim, &u, &b, &format!("BEGIN TIP {}", k + 1), "END TIP", from, to, 20.0);
+            assert!(r.starts_with("OK ["), "seed {seed} tip {k}: {r}");
+        }
+        let r = sim.cell.send("FINISH");
+        assert!(r.starts_with("OK DONE"), "seed {seed}: {r}");
+        let tcp = pos(&sim.cell.ok("GET tframe_trans"));
+        let x = pos(&sim.cell.ok("GET crossing"));
+        let tcp_err = (tcp - rod.tip_e).norm();
+        let x_err = (x - cross_true).norm();
+        eprintln!("seed {seed}: tcp err {tcp_err:.4} mm, crossing err {x_err:.4} mm, quality {}", sim.cell.ok("GET quality"));
+        assert!(tcp_err < 0.1, "seed {seed}: tcp off by {tcp_err:.4} mm");
+        assert!(x_err < 0.1, "seed {seed}: crossing off by {x_err:.4} mm");
+    }
+}

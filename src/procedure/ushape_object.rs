@@ -18,8 +18,14 @@
 //! the axis in B (`c₂ − c₁`, toward the tip), an orientation that puts the beams' plane
 //! normal along it, and the tip in B as the crossing at the moment both beams clear.
 //!
+//! The clear point is the crossing on the flat end, wherever the end face met it; its
+//! foot on the axis line (through loop 3's axis point) is the tip centre, so a tip
+//! motion slightly off the axis does not move the result (more than
+//! [`MAX_TIP_LATERAL_MM`] off is refused). The residual is loop 3's axis point against
+//! the axis line of loops 1 and 2 (three axis points, one line).
+//!
 //! Checks: the lift must be ≥ 5 mm, loop 3 must be in `axis_rot`, the tip motion along
-//! the lift direction; the tip's distance from the axis line of loop 3 is the residual.
+//! the lift direction.
 //!
 //! Pure state machine: the data arrive in each call's [`Ctx`]; no I/O, no clock.
 
@@ -45,6 +51,8 @@ pub const MIN_LIFT_MM: f64 = 5.0;
 pub const SAME_ORIENTATION_DEG: f64 = 0.05;
 /// The tip motion must be within this of the lift direction, degrees.
 pub const MAX_TIP_MOTION_DEG: f64 = 25.0;
+/// The clear point may be this far from the axis line, mm.
+pub const MAX_TIP_LATERAL_MM: f64 = 1.0;
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 enum Phase {
@@ -63,6 +71,8 @@ struct Axis {
     lift_mm: f64,
     /// The orientation that puts the axis perpendicular to the beams.
     rot: Rot,
+    /// An axis point from loop 1 (E for flange, B for fixed).
+    point: Vec3,
 }
 
 #[derive(Debug, Clone, Copy)]
@@ -71,7 +81,8 @@ struct Tip {
     corrected: Vec3,
     /// The tip (E for flange, B for fixed).
     tip: Vec3,
-    residual_mm: f64,
+    /// The clear point's distance from the axis line, mm.
+    lateral_mm: f64,
     motion_angle_deg: f64,
 }
 
@@ -84,6 +95,8 @@ pub struct UshapeObjectRun {
     phase: Phase,
     loops: Vec<LoopFix>,
     axis: Option<Axis>,
+    /// Loop 3's axis point against the axis of loops 1 and 2, mm.
+    axis_residual_mm: Option<f64>,
     tip: Option<Tip>,
 }
 
@@ -98,6 +111,7 @@ impl UshapeObjectRun {
             phase: Phase::Between,
             loops: Vec::new(),
             axis: None,
+            axis_residual_mm: None,
             tip: None,
         }
     }
@@ -115,7 +129,12 @@ impl UshapeObjectRun {
         );
         match n {
             2 => self.axis = Some(self.axis_from(&fix)?),
-            3 => self.check_axis_orientation(&fix)?,
+            3 => {
+                self.check_axis_orientation(&fix)?;
+                let residual = self.axis_residual(&fix)?;
+                tracing::info!(step = "loop", n, axis_residual_mm = residual, "loop 3 on the axis");
+                self.axis_residual_mm = Some(residual);
+            }
             _ => {}
         }
         let at = fix.crossing();
@@ -169,7 +188,24 @@ impl UshapeObjectRun {
             lift_dir_b,
             lift_mm,
             rot,
+            point: self.axis_point(first),
         })
+    }
+
+    /// The point of the object's axis that a loop put through the crossing: in E for
+    /// mount flange (`Rᵀ (X − c)`), in B for mount fixed (`c + R X_E`).
+    fn axis_point(&self, fix: &LoopFix) -> Vec3 {
+        match self.mount {
+            Mount::Flange => fix.rot.inverse() * (self.crossing_b.0 - fix.crossing()),
+            Mount::Fixed => fix.crossing() + fix.rot * self.crossing_e.0,
+        }
+    }
+
+    fn axis_residual(&self, third: &LoopFix) -> Result<f64, ErrorReply> {
+        let Some(axis) = self.axis else {
+            return Err(not_enough("the axis (loops 1 and 2) first"));
+        };
+        Ok(distance_to_line(&self.axis_point(third), &axis.point, &axis.dir))
     }
 
     fn check_axis_orientation(&self, third: &LoopFix) -> Result<(), ErrorReply> {
@@ -206,33 +242,33 @@ impl UshapeObjectRun {
         // A beam clears half the hysteresis past the flat end.
         let corrected = raw.trans - motion_dir * (ctx.config.hysteresis_mm / 2.0);
         let at = Pose::new(corrected, raw.rot);
-        let (tip, residual_mm) = match self.mount {
-            Mount::Flange => {
-                let x_b = self.crossing_b.0;
-                let tip_e = ushape::tip_eq13(&at, &x_b);
-                let on_axis_e = third.rot.inverse() * (x_b - third.crossing());
-                (tip_e, distance_to_line(&tip_e, &on_axis_e, &axis.dir))
-            }
-            Mount::Fixed => {
-                let x_e = self.crossing_e.0;
-                let tip_b = at.transform_point(&x_e);
-                let on_axis_b = third.crossing() + third.rot * x_e;
-                (tip_b, distance_to_line(&tip_b, &on_axis_b, &axis.dir))
-            }
+        let clear_point = match self.mount {
+            Mount::Flange => ushape::tip_eq13(&at, &self.crossing_b.0),
+            Mount::Fixed => at.transform_point(&self.crossing_e.0),
         };
-        tracing::info!(step = "tip", tip = ?tip, residual_mm, motion_angle_deg, "tip found");
+        let on_axis = self.axis_point(third);
+        let along = (clear_point - on_axis).dot(&axis.dir);
+        let tip = on_axis + axis.dir * along;
+        let lateral_mm = (clear_point - tip).norm();
+        if lateral_mm.is_nan() || lateral_mm > MAX_TIP_LATERAL_MM {
+            return Err(refused(format!(
+                "tip: the beams cleared {lateral_mm:.2} mm off the axis; move along axis_rot's axis"
+            )));
+        }
+        tracing::info!(step = "tip", tip = ?tip, lateral_mm, motion_angle_deg, "tip found");
         self.tip = Some(Tip {
             raw,
             corrected,
             tip,
-            residual_mm,
+            lateral_mm,
             motion_angle_deg,
         });
         Ok(format_pos(&corrected))
     }
 
     fn solve(&self, config: &ProcedureConfig) -> Result<Outcome, ErrorReply> {
-        let (Some(axis), Some(tip)) = (self.axis, self.tip) else {
+        let (Some(axis), Some(tip), Some(residual)) = (self.axis, self.tip, self.axis_residual_mm)
+        else {
             return Err(not_enough("loops 1-3 and the tip are needed"));
         };
         let rot = rot_with_z_along(&axis.dir).map_err(refused)?;
@@ -255,8 +291,8 @@ impl UshapeObjectRun {
         Ok(Outcome {
             literals,
             quality: Quality {
-                mean_error_mm: tip.residual_mm,
-                max_error_mm: tip.residual_mm,
+                mean_error_mm: residual,
+                max_error_mm: residual,
                 sigma_mm,
                 sigma_deg: Some(sigma_deg),
                 ok: true,
@@ -267,7 +303,8 @@ impl UshapeObjectRun {
                 "axis": jv(&axis.dir),
                 "lift_mm": axis.lift_mm,
                 "tip": jv(&tip.tip),
-                "tip_residual_mm": tip.residual_mm,
+                "axis_residual_mm": residual,
+                "tip_lateral_mm": tip.lateral_mm,
             }),
         })
     }
@@ -388,7 +425,7 @@ impl Procedure for UshapeObjectRun {
             "tip": self.tip.map(|t| json!({
                 "raw": jv(&t.raw.trans),
                 "corrected": jv(&t.corrected),
-                "residual_mm": t.residual_mm,
+                "lateral_mm": t.lateral_mm,
                 "motion_angle_deg": t.motion_angle_deg,
             })),
         })

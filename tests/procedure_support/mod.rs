@@ -4,6 +4,7 @@
 #![allow(dead_code)]
 
 pub mod sim;
+pub mod utool;
 
 use cellcal::geometry::{Pose, Rot, Vec3};
 use cellcal::procedure::config::ProcedureConfig;

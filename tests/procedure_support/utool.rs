@@ -1,0 +1,88 @@
+//! U-tool steps driven by the beam physics (`sim::beams`): loops around a centre, lifts
+//! along a direction, with the edges the rod (on the flange, or fixed in the mirror
+//! case) really makes on the drawn U-tool.
+
+use super::sim::SimCell;
+use cellcal::geometry::{Pose, Vec3};
+use cellcal::sim::beams::{BeamEdge, Rod, RodB, UTool};
+use cellcal::sim::robot::Robot;
+
+/// What blocks the beams.
+#[derive(Debug, Clone, Copy)]
+pub enum Blocker {
+    /// A rod on the flange, the U-tool fixed in B.
+    OnFlange(Rod),
+    /// The U-tool (beams in E) on the flange, the rod fixed in B.
+    Fixed(RodB),
+}
+
+/// The beams' edges between `t0` and `t1` of the robot's actual motion.
+pub fn edges(utool: &UTool, blocker: &Blocker, robot: &Robot, t0: f64, t1: f64) -> Vec<BeamEdge> {
+    match blocker {
+        Blocker::OnFlange(rod) => utool.edges(robot, rod, t0, t1),
+        Blocker::Fixed(rod_b) => utool.edges_mirror(robot, rod_b, t0, t1),
+    }
+}
+
+/// Loop speed, mm/s.
+pub const LOOP_SPEED: f64 = 100.0;
+/// Loop radius, mm.
+pub const LOOP_RADIUS: f64 = 15.0;
+
+/// One loop: a transfer to `centre + start_dir·15` in orientation `rot`, then
+/// `BEGIN LOOP n`, one turn about `normal`, `END LOOP`.
+#[allow(clippy::too_many_arguments)]
+pub fn run_loop(
+    sim: &mut SimCell,
+    utool: &UTool,
+    blocker: &Blocker,
+    n: usize,
+    centre: Vec3,
+    rot: cellcal::geometry::Rot,
+    start_dir: Vec3,
+    normal: Vec3,
+) -> String {
+    let start = centre + start_dir * LOOP_RADIUS;
+    sim.move_to(Pose::new(start + normal * 15.0, rot), 200.0);
+    sim.move_to(Pose::new(start, rot), 100.0);
+    let (u, b) = (*utool, *blocker);
+    sim.step(
+        &format!("BEGIN LOOP {n}"),
+        "END LOOP",
+        |robot| {
+            robot.circle(centre, normal, 1.0, false, LOOP_SPEED);
+        },
+        move |sim, t0, t1| {
+            let e = edges(&u, &b, &sim.robot, t0 - 0.01, t1 + 0.01);
+            sim.feed_edges(&e, u.response_s);
+        },
+    )
+}
+
+/// One straight motion step (`TIP k`, `LIFT i`): a transfer to `from`, `BEGIN`, a move to
+/// `to` at `speed`, `END`.
+#[allow(clippy::too_many_arguments)]
+pub fn run_move(
+    sim: &mut SimCell,
+    utool: &UTool,
+    blocker: &Blocker,
+    begin: &str,
+    end: &str,
+    from: Pose,
+    to: Pose,
+    speed: f64,
+) -> String {
+    sim.move_to(from, 100.0);
+    let (u, b) = (*utool, *blocker);
+    sim.step(
+        begin,
+        end,
+        |robot| {
+            robot.move_l(to, speed);
+        },
+        move |sim, t0, t1| {
+            let e = edges(&u, &b, &sim.robot, t0 - 0.01, t1 + 0.01);
+            sim.feed_edges(&e, u.response_s);
+        },
+    )
+}
