@@ -71,6 +71,12 @@ impl Cell {
         r.trim_start_matches("OK").trim().to_string()
     }
 
+    /// The controller went away.
+    pub fn on_disconnect_for_test(&mut self) {
+        self.engine.on_disconnect(self.now);
+        assert_eq!(self.send("STATUS"), "OK IDLE");
+    }
+
     pub fn wait_ms(&mut self, ms: i64) {
         self.now += ms * MS;
     }

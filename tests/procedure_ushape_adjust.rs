@@ -1,0 +1,158 @@
+//! The ushape-adjust set-up aid (4.4.1.3) against the beam physics: the reported offset
+//! is the real U-tool's beam offset, round after round as the beams are "adjusted";
+//! plus the session cases.
+
+mod procedure_support;
+
+use cellcal::geometry::{rot_from_euler_zyx_deg, Pose, Rot, Vec3};
+use cellcal::procedure::config::ProcedureConfig;
+use cellcal::sim::beams::{Beam, UTool};
+use cellcal::sim::truth::{Truth, UTOOL_BEAM_OFFSET_MM};
+use procedure_support::sim::SimCell;
+use procedure_support::utool::{run_loop, run_move, Blocker};
+use procedure_support::{pos, Cell};
+
+const LIFT_SPEED: f64 = 10.0;
+
+struct Adjust {
+    sim: SimCell,
+    blocker: Blocker,
+    rot: Rot,
+    centre: Vec3,
+}
+
+/// The rod perpendicular to the real beams' plane (a tilted flat end would clear each
+/// beam at a different height and bias the offset by up to r·tan(tilt)).
+fn setup(seed: u64) -> (Adjust, UTool) {
+    let (truth, _) = Truth::draw(seed);
+    let u = truth.utool;
+    let mut n = u.beams[0].dir().cross(&u.beams[1].dir()).normalize();
+    if n.z < 0.0 {
+        n = -n;
+    }
+    let down = rot_from_euler_zyx_deg(0.0, 180.0, 0.0);
+    let rod = truth.rod;
+    let rot = Rot::rotation_between(&(down * rod.dir_e), &-n).expect("turn") * down;
+    let (cross, _) = u.crossing().expect("crossing");
+    // The tip 6 mm below the beams, the axis through the crossing.
+    let centre = cross - n * 6.0 - rot * rod.tip_e;
+    let start = Pose::new(centre + Vec3::z() * 40.0, rot);
+    let sim = SimCell::new(Cell::new(ProcedureConfig::default(), seed), start, seed);
+    (
+        Adjust {
+            sim,
+            blocker: Blocker::OnFlange(rod),
+            rot,
+            centre,
+        },
+        u,
+    )
+}
+
+/// One round on `utool`: loop, four lifts, `END ROUND`; returns the offset and crossing.
+fn round(a: &mut Adjust, utool: &UTool, r: usize) -> (f64, Vec3) {
+    let reply = run_loop(
+        &mut a.sim,
+        utool,
+        &a.blocker,
+        r,
+        a.centre,
+        a.rot,
+        Vec3::x(),
+        Vec3::z(),
+    );
+    assert!(reply.starts_with("OK ["), "round {r} loop: {reply}");
+    for i in 1..=4 {
+        let mid = pos(&a.sim.cell.ok(&format!("GET mid {i}")));
+        let from = Pose::new(mid, a.rot);
+        let to = Pose::new(mid + Vec3::z() * 10.0, a.rot);
+        let reply = run_move(
+            &mut a.sim,
+            utool,
+            &a.blocker,
+            &format!("BEGIN LIFT {i}"),
+            "END LIFT",
+            from,
+            to,
+            LIFT_SPEED,
+        );
+        assert!(reply.starts_with("OK ["), "round {r} lift {i}: {reply}");
+    }
+    let reply = a.sim.cell.ok("END ROUND");
+    let mut words = reply.split_whitespace();
+    assert_eq!(words.next(), Some("OFFSET"), "{reply}");
+    let offset: f64 = words.next().and_then(|w| w.parse().ok()).expect("offset");
+    assert_eq!(words.next(), Some("CROSS"), "{reply}");
+    (offset, pos(words.next().expect("cross")))
+}
+
+/// The U-tool with its second beam moved by `extra` mm along the beams' common normal.
+fn misadjusted(u: &UTool, extra: f64) -> UTool {
+    let n = u.beams[0].dir().cross(&u.beams[1].dir()).normalize();
+    let b = u.beams[1];
+    let mut out = *u;
+    out.beams[1] = Beam {
+        emitter: b.emitter + n * extra,
+        receiver: b.receiver + n * extra,
+    };
+    out
+}
+
+#[test]
+fn the_offset_falls_round_by_round_to_the_real_one() {
+    let (mut a, u) = setup(12);
+    a.sim.cell.ok("START ushape-adjust utool1");
+    let (_, true_offset) = u.crossing().expect("crossing");
+    assert!((true_offset - UTOOL_BEAM_OFFSET_MM).abs() < 1e-9);
+    let mut seen = vec![];
+    for (r, extra) in [(1usize, 0.4), (2, 0.1), (3, 0.0)] {
+        let tool = misadjusted(&u, extra);
+        let (want, _) = (tool.crossing().expect("crossing").1, ());
+        let (offset, _) = round(&mut a, &tool, r);
+        eprintln!("round {r}: offset {offset:.4} mm, true {want:.4} mm");
+        assert!((offset - want).abs() < 0.01, "round {r}: {offset} vs {want}");
+        seen.push(offset);
+    }
+    assert!(seen.windows(2).all(|w| w[1] < w[0]), "{seen:?}");
+    assert_eq!(a.sim.cell.ok("GET offset"), format!("{:.4}", seen[2]));
+    let r = a.sim.cell.send("FINISH");
+    assert!(r.starts_with("OK DONE"), "{r}");
+    assert_eq!(a.sim.cell.saved.len(), 1);
+    assert_eq!(a.sim.cell.saved[0].literals["offset"], format!("{:.4}", seen[2]));
+}
+
+#[test]
+fn rounds_check_their_order() {
+    let (mut a, u) = setup(5);
+    let c = &mut a.sim.cell;
+    c.ok("START ushape-adjust utool1");
+    assert!(c.send("BEGIN LIFT 1").starts_with("ERR 409"));
+    assert!(c.send("END ROUND").starts_with("ERR 409"));
+    assert!(c.send("GET mid 1").starts_with("ERR 409"));
+    assert!(c.send("FINISH").starts_with("ERR 432"));
+    assert!(c.send("BEGIN LOOP 2").starts_with("ERR 409"));
+    let reply = run_loop(&mut a.sim, &u, &a.blocker, 1, a.centre, a.rot, Vec3::x(), Vec3::z());
+    assert!(reply.starts_with("OK ["), "{reply}");
+    let c = &mut a.sim.cell;
+    assert!(c.send("GET mid 5").starts_with("ERR 414"));
+    assert!(c.send("END ROUND").starts_with("ERR 409"));
+    assert!(c.send("BEGIN LOOP 2").starts_with("ERR 409"));
+    assert!(c.send("BEGIN LIFT 2").starts_with("ERR 409"));
+    assert!(c.send("FINISH").starts_with("ERR 409"));
+    // A lift that never clears its beam: 432, the lift can be redone.
+    let mid = pos(&c.ok("GET mid 1"));
+    let r = run_move(
+        &mut a.sim,
+        &u,
+        &a.blocker,
+        "BEGIN LIFT 1",
+        "END LIFT",
+        Pose::new(mid, a.rot),
+        Pose::new(mid + Vec3::z() * 3.0, a.rot),
+        LIFT_SPEED,
+    );
+    assert!(r.starts_with("ERR 432"), "{r}");
+    assert!(a.sim.cell.ok("STATUS").ends_with("LIFT"));
+    a.sim.cell.on_disconnect_for_test();
+    assert!(a.sim.cell.engine.known().is_empty());
+}
