@@ -361,3 +361,91 @@ impl Procedure for BliskRun {
         })
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use proptest::prelude::*;
+
+    fn profile(s: Vec<f64>, r: Vec<Option<f64>>) -> Profile {
+        let poses = s
+            .iter()
+            .map(|v| Pose::new(Vec3::new(*v, 0.0, 0.0), crate::geometry::Rot::identity()))
+            .collect();
+        Profile {
+            s,
+            r,
+            poses,
+            invalid: 0,
+            standing: 0,
+        }
+    }
+
+    /// Hole (out of range) until `wall`, flat at 80 beyond, then the outer slope at +6.
+    fn step_scan(wall: f64) -> Profile {
+        let s: Vec<f64> = (0..600).map(|k| k as f64 * 0.02).collect();
+        let r = s
+            .iter()
+            .map(|v| {
+                if *v < wall {
+                    None
+                } else if *v < wall + 6.0 {
+                    Some(80.0 + 0.001 * v)
+                } else {
+                    Some(80.0 + 2.7 * (v - wall - 6.0))
+                }
+            })
+            .collect();
+        profile(s, r)
+    }
+
+    #[test]
+    fn a_step_from_out_of_range_is_the_edge_not_the_outer_kink() {
+        let e = inner_edge(&step_scan(4.013), &ProcedureConfig::default(), 85.0).unwrap();
+        assert_eq!(e.method, EdgeMethod::Step);
+        assert!((e.s - 4.013).abs() <= 0.011, "{e:?}");
+        assert!((e.reading_mm - 80.004).abs() < 1e-3, "{e:?}");
+    }
+
+    #[test]
+    fn a_ramp_under_the_threshold_is_crossed_with_the_flat() {
+        // The table reads 110 (dropped), the ramp falls from 84 to 80 over 0.5 mm.
+        let s: Vec<f64> = (0..600).map(|k| k as f64 * 0.01).collect();
+        let r = s
+            .iter()
+            .map(|v| {
+                Some(if *v < 2.0 {
+                    110.0
+                } else if *v < 2.5 {
+                    84.0 - 8.0 * (v - 2.0)
+                } else {
+                    80.0
+                })
+            })
+            .collect();
+        let e = inner_edge(&profile(s, r), &ProcedureConfig::default(), 85.0).unwrap();
+        assert_eq!(e.method, EdgeMethod::TwoLine);
+        assert!((e.s - 2.5).abs() < 0.05, "{e:?}");
+    }
+
+    #[test]
+    fn a_scan_starting_on_the_blisk_is_refused() {
+        let mut p = step_scan(0.0);
+        p.r[0] = Some(80.0);
+        let e = inner_edge(&p, &ProcedureConfig::default(), 85.0).unwrap_err();
+        assert_eq!(e.code, 432);
+    }
+
+    proptest! {
+        #[test]
+        fn inner_edge_never_panics(
+            readings in proptest::collection::vec(proptest::option::of(-1e3f64..1e3), 0..200),
+            step in 0.001f64..1.0,
+        ) {
+            let s: Vec<f64> = (0..readings.len()).map(|k| k as f64 * step).collect();
+            if let Ok(e) = inner_edge(&profile(s, readings), &ProcedureConfig::default(), 85.0) {
+                prop_assert!(e.s.is_finite() && e.reading_mm.is_finite());
+            }
+        }
+    }
+}

@@ -427,3 +427,21 @@ pub fn finite_or(p: &Vec3, what: &str) -> Result<Vec3, ErrorReply> {
         Err(refused(format!("{what} is not finite")))
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::geometry::rot_from_euler_zyx_deg;
+
+    #[test]
+    fn orientation_putting_turns_the_axis_onto_the_target_by_the_least_rotation() {
+        let rot = rot_from_euler_zyx_deg(10.0, 178.0, 1.5);
+        let dir_e = Vec3::new(0.01, -0.02, 1.0).normalize();
+        let target = -Vec3::z();
+        let r = orientation_putting(&rot, &dir_e, &target).unwrap();
+        assert!((r * dir_e - target).norm() < 1e-12);
+        let turned = crate::geometry::angle_between_deg(&rot, &r);
+        let needed = (rot * dir_e).angle(&target).to_degrees();
+        assert!((turned - needed).abs() < 1e-9, "{turned} vs {needed}");
+    }
+}
