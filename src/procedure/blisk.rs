@@ -378,6 +378,7 @@ mod tests {
             poses,
             invalid: 0,
             standing: 0,
+            outside: 0,
         }
     }
 

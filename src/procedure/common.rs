@@ -6,7 +6,7 @@
 //! Pure: everything arrives in the [`Ctx`]; nothing here reads a clock or does I/O.
 
 use super::config::ProcedureConfig;
-use crate::align::Aligner;
+use crate::align::{AlignError, Aligner};
 use crate::geometry::{Pose, Rot, Vec3};
 use crate::protocol::reply::ErrorReply;
 use crate::protocol::request::{Nominal, Step};
@@ -121,6 +121,9 @@ pub struct Profile {
     pub invalid: usize,
     /// Readings dropped because the flange had not advanced since the previous one.
     pub standing: usize,
+    /// Readings dropped because they were stamped outside the pose stream's sampled span
+    /// (the controller pauses pose reports while it waits for a reply).
+    pub outside: usize,
 }
 
 impl Profile {
@@ -154,29 +157,36 @@ const MIN_ADVANCE_MM: f64 = 1e-6;
 const MAX_BACKTRACK_MM: f64 = 0.05;
 
 /// The profile of the laser readings in `ctx`'s window. Readings without a distance are
-/// kept as `None` (the edge detector bridges short gaps); a reading the pose stream cannot
-/// place is a sensor error; readings taken while the flange stood still are dropped.
+/// kept as `None` (the edge detector bridges short gaps); readings stamped outside the
+/// pose stream's sampled span are dropped (nothing is extrapolated), as are readings
+/// taken while the flange stood still; a reading inside the span the pose stream cannot
+/// place (a gap) is a sensor error, and so are too few readings left.
 pub fn scan_profile(ctx: &Ctx) -> Result<Profile, ErrorReply> {
     let latency = from_ms(ctx.config.laser_extra_latency_ms);
     let mut poses = Vec::new();
     let mut r = Vec::new();
-    let mut invalid = 0;
+    let (mut invalid, mut outside) = (0, 0);
     for reading in ctx.laser {
+        let pose = match ctx.track.pose_at(reading.stamp - latency) {
+            Ok(pose) => pose,
+            Err(AlignError::OutsideSpan { .. }) => {
+                outside += 1;
+                continue;
+            }
+            Err(e) => return Err(sensor(format!("scan: {e}"))),
+        };
         let d = reading.value.distance().filter(|d| d.is_finite());
         if d.is_none() {
             invalid += 1;
         }
-        let pose = ctx
-            .track
-            .pose_at(reading.stamp - latency)
-            .map_err(|e| sensor(format!("scan: {e}")))?;
         poses.push(pose);
         r.push(d);
     }
     let valid = r.iter().filter(|v| v.is_some()).count();
     if valid < ctx.config.min_readings {
         return Err(sensor(format!(
-            "scan: {valid} valid laser readings ({invalid} invalid); redo the scan"
+            "scan: {valid} valid laser readings inside the pose span ({invalid} invalid, \
+             {outside} outside the span); redo the scan"
         )));
     }
     let (Some(first), Some(last)) = (poses.first(), poses.last()) else {
@@ -194,6 +204,7 @@ pub fn scan_profile(ctx: &Ctx) -> Result<Profile, ErrorReply> {
         poses: Vec::with_capacity(poses.len()),
         invalid,
         standing: 0,
+        outside,
     };
     for (pose, reading) in poses.into_iter().zip(r) {
         let s = (pose.trans - origin).dot(&dir);
