@@ -205,6 +205,8 @@ impl LaserToolRun {
             max_mm = tool.max_error_mm,
             scale_error = tool.scale_error,
             sigma_deg = tool.dir_sigma_deg,
+            sigma_mm = tool.origin_sigma_mm,
+            centre_sigma_mm = centre_sigma,
             "laser tool solved"
         );
         Ok(Outcome {

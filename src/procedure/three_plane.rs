@@ -212,10 +212,11 @@ impl Procedure for ThreePlaneRun {
                     .filter(|d| d.is_finite())
                     .map(|d| (r.stamp, d))
             })
+            .filter(|(t, _)| !outside_span(ctx, *t))
             .collect();
         if valid.len() < ctx.config.min_readings {
             return Err(sensor(format!(
-                "{} valid readings in the settle window ({} in all)",
+                "{} valid readings inside the pose span in the settle window ({} in all)",
                 valid.len(),
                 ctx.laser.len()
             )));
@@ -263,4 +264,13 @@ impl Procedure for ThreePlaneRun {
             "reading_sd_mm": self.scatter.iter().map(|((f, i), s)| json!([f, i, s])).collect::<Vec<_>>(),
         })
     }
+}
+
+/// Whether `stamp` lies outside the pose stream's sampled span (the controller pauses its
+/// pose reports while it waits for a reply): such readings are dropped, not failed on.
+fn outside_span(ctx: &Ctx, stamp: i64) -> bool {
+    matches!(
+        ctx.track.pose_at(stamp),
+        Err(crate::align::AlignError::OutsideSpan { .. })
+    )
 }
