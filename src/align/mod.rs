@@ -40,6 +40,9 @@ pub struct AlignConfig {
     pub offset_window_s: f64,
     /// Samples needed in the window before an offset is given.
     pub min_offset_samples: usize,
+    /// Resolution of the controller's stamps, ms (`ClkRead \\HighRes`: 1). A stamp is
+    /// truncated, so the pose it tags was, on average, taken half a resolution later.
+    pub stamp_resolution_ms: f64,
 }
 
 impl Default for AlignConfig {
@@ -50,6 +53,7 @@ impl Default for AlignConfig {
             max_gap_ms: 60.0,
             offset_window_s: 60.0,
             min_offset_samples: 10,
+            stamp_resolution_ms: 1.0,
         }
     }
 }
@@ -68,6 +72,11 @@ impl AlignConfig {
                 "offset_window_s",
                 self.offset_window_s,
                 self.offset_window_s > 0.0,
+            ),
+            (
+                "stamp_resolution_ms",
+                self.stamp_resolution_ms,
+                self.stamp_resolution_ms >= 0.0,
             ),
         ];
         for (key, value, ok) in checks {
@@ -342,7 +351,8 @@ impl Aligner {
     }
 
     fn local_of_ctrl(&self, c: f64, e: &OffsetEstimate) -> Nanos {
-        from_ms(c + e.at(c) - self.cfg.link_delay_ms).saturating_add(self.residual_delay)
+        from_ms(c + e.at(c) + self.half_resolution_ms() - self.cfg.link_delay_ms)
+            .saturating_add(self.residual_delay)
     }
 
     fn local_to_ctrl(&self, stamp: Nanos) -> Option<f64> {
@@ -353,8 +363,13 @@ impl Aligner {
     /// drift·ref − link + residual`.
     fn ctrl_of_stamp(&self, stamp: Nanos) -> Result<f64, AlignError> {
         let e = self.estimate.as_ref().ok_or_else(|| self.no_offset())?;
-        let local_ms = to_ms(stamp.saturating_sub(self.residual_delay)) + self.cfg.link_delay_ms;
+        let local_ms = to_ms(stamp.saturating_sub(self.residual_delay)) + self.cfg.link_delay_ms
+            - self.half_resolution_ms();
         Ok((local_ms - e.offset_ms + e.drift * e.ref_ctrl_ms) / (1.0 + e.drift))
+    }
+
+    fn half_resolution_ms(&self) -> f64 {
+        self.cfg.stamp_resolution_ms / 2.0
     }
 
     /// The unwrapped controller time nearest the latest sample for a raw stamp.
@@ -406,9 +421,31 @@ mod tests {
         }
     }
 
+    /// These tests stamp samples with the exact controller time.
+    fn exact_stamps() -> AlignConfig {
+        AlignConfig {
+            stamp_resolution_ms: 0.0,
+            ..AlignConfig::default()
+        }
+    }
+
+    #[test]
+    fn a_truncated_stamp_is_placed_in_the_middle_of_its_millisecond() {
+        let mut exact = Aligner::new(&exact_stamps());
+        let mut truncating = Aligner::new(&AlignConfig::default());
+        feed(&mut exact, 1_000.0, 600, 7);
+        feed(&mut truncating, 1_000.0, 600, 7);
+        let c = 7_000.0;
+        let shift = truncating.ctrl_to_local(c).unwrap() - exact.ctrl_to_local(c).unwrap();
+        assert_eq!(shift, MS / 2);
+        let stamp = from_ms(true_local_ms(c + 0.5));
+        let back = truncating.pose_at(stamp).unwrap();
+        assert!((back.trans - exact.pose_at(stamp - MS / 2).unwrap().trans).norm() < 1e-6);
+    }
+
     #[test]
     fn pose_at_matches_the_trajectory_across_a_wrap() {
-        let mut a = Aligner::new(&AlignConfig::default());
+        let mut a = Aligner::new(&exact_stamps());
         let c0 = CTRL_WRAP_MS - 10_000.0;
         feed(&mut a, c0, 1500, 1);
         let e = a.offset().unwrap();
@@ -429,7 +466,7 @@ mod tests {
 
     #[test]
     fn ctrl_to_local_subtracts_the_link_delay_and_adds_the_residual() {
-        let mut a = Aligner::new(&AlignConfig::default());
+        let mut a = Aligner::new(&exact_stamps());
         assert_eq!(a.ctrl_to_local(100.0), None);
         feed(&mut a, 1_000.0, 600, 2);
         let c = 7_000.0;

@@ -684,6 +684,9 @@ fn score(
     }
 }
 
+/// The minimum one-way controller link delay an installer reads off the data sheet, ms.
+const LINK_MIN_DELAY_MS: f64 = 5.0;
+
 /// The daemon's configuration for the virtual cell: loopback, port 0, the sensors'
 /// latencies as a real installation would configure them.
 fn daemon_config(compensate: bool, laser: &LaserParams) -> (Config, LaserConfig, BeamsConfig) {
@@ -703,6 +706,10 @@ fn daemon_config(compensate: bool, laser: &LaserParams) -> (Config, LaserConfig,
         ..LaserConfig::default()
     };
     let mut bcfg = BeamsConfig::default();
+    // The link's data sheet: 7 ± 0.5 ms one way, never below 5 ms. The aligner's envelope
+    // already holds the minimum delay, so the value to configure is that minimum.
+    config.align.link_delay_ms = LINK_MIN_DELAY_MS;
+    config.procedures.link_delay_ms = LINK_MIN_DELAY_MS;
     if !compensate {
         lcfg.response_time_ms = 0.0;
         lcfg.averaging_delay_ms = 0.0;
