@@ -105,7 +105,10 @@ fn blisk_frame_from_the_laser_physics() {
         for p in &points {
             let d = p - true_centre;
             let h = d.dot(&s.truth.blisk.axis());
-            assert!(h.abs() < 0.2, "seed {seed}: point is {h:.3} mm off the plane");
+            assert!(
+                h.abs() < 0.2,
+                "seed {seed}: point is {h:.3} mm off the plane"
+            );
         }
         let q = s.sim.cell.ok("GET quality");
         assert!(q.starts_with("mean="), "{q}");
@@ -170,4 +173,3 @@ fn a_scan_that_misses_the_edge_is_432_and_can_be_redone() {
     // The same scan number again, now across the edge.
     assert!(scan(&mut s, 1, 45.0).starts_with("OK ["));
 }
-

@@ -110,7 +110,10 @@ fn the_offset_falls_round_by_round_to_the_real_one() {
         let (want, _) = (tool.crossing().expect("crossing").1, ());
         let (offset, _) = round(&mut a, &tool, r);
         eprintln!("round {r}: offset {offset:.4} mm, true {want:.4} mm");
-        assert!((offset - want).abs() < 0.01, "round {r}: {offset} vs {want}");
+        assert!(
+            (offset - want).abs() < 0.01,
+            "round {r}: {offset} vs {want}"
+        );
         seen.push(offset);
     }
     assert!(seen.windows(2).all(|w| w[1] < w[0]), "{seen:?}");
@@ -118,7 +121,10 @@ fn the_offset_falls_round_by_round_to_the_real_one() {
     let r = a.sim.cell.send("FINISH");
     assert!(r.starts_with("OK DONE"), "{r}");
     assert_eq!(a.sim.cell.saved.len(), 1);
-    assert_eq!(a.sim.cell.saved[0].literals["offset"], format!("{:.4}", seen[2]));
+    assert_eq!(
+        a.sim.cell.saved[0].literals["offset"],
+        format!("{:.4}", seen[2])
+    );
 }
 
 #[test]
@@ -131,7 +137,16 @@ fn rounds_check_their_order() {
     assert!(c.send("GET mid 1").starts_with("ERR 409"));
     assert!(c.send("FINISH").starts_with("ERR 432"));
     assert!(c.send("BEGIN LOOP 2").starts_with("ERR 409"));
-    let reply = run_loop(&mut a.sim, &u, &a.blocker, 1, a.centre, a.rot, Vec3::x(), Vec3::z());
+    let reply = run_loop(
+        &mut a.sim,
+        &u,
+        &a.blocker,
+        1,
+        a.centre,
+        a.rot,
+        Vec3::x(),
+        Vec3::z(),
+    );
     assert!(reply.starts_with("OK ["), "{reply}");
     let c = &mut a.sim.cell;
     assert!(c.send("GET mid 5").starts_with("ERR 414"));

@@ -22,7 +22,11 @@ fn down() -> Rot {
 }
 
 /// A U-tool record as ushape-tool would leave it: `crossing` (B) and `tframe_trans`.
-fn utool_record(name: &str, crossing_b: Vec3, tframe_trans: Vec3) -> cellcal::record::CalibrationRecord {
+fn utool_record(
+    name: &str,
+    crossing_b: Vec3,
+    tframe_trans: Vec3,
+) -> cellcal::record::CalibrationRecord {
     record(
         "ushape-tool",
         name,
@@ -110,7 +114,10 @@ fn drill_tip_and_axis_from_the_beam_physics() {
         let tip_err = (tip - drill.tip_e).norm();
         let ang = angle_between_vectors_deg(&z, &drill.dir_e);
         let q = run.sim.cell.ok("GET quality");
-        eprintln!("seed {seed}: r {:.2} tip err {tip_err:.4} mm, axis {ang:.4} deg, {q}", drill.radius);
+        eprintln!(
+            "seed {seed}: r {:.2} tip err {tip_err:.4} mm, axis {ang:.4} deg, {q}",
+            drill.radius
+        );
         assert!(tip_err < 0.06, "seed {seed}: tip off by {tip_err:.4} mm");
         assert!(ang < 0.2, "seed {seed}: axis off by {ang:.4} deg");
         assert_eq!(run.sim.cell.saved.len(), 1);
@@ -136,7 +143,12 @@ fn fixed_rod_tip_and_axis_in_the_mirror_case() {
             utool: u,
             blocker: Blocker::Fixed(rod),
         };
-        run_procedure(&mut run, "START ushape-object rod1 flangeutool", "fixed", f1);
+        run_procedure(
+            &mut run,
+            "START ushape-object rod1 flangeutool",
+            "fixed",
+            f1,
+        );
         let tip = pos(&run.sim.cell.ok("GET uframe_trans"));
         let z = orient(&run.sim.cell.ok("GET uframe_rot")) * Vec3::z();
         let tip_err = (tip - rod.tip).norm();
@@ -164,7 +176,9 @@ fn order_count_and_refusals() {
     };
     let c = &mut run.sim.cell;
     assert!(c.send("START ushape-object drill1").starts_with("ERR 404"));
-    assert!(c.send("START ushape-object drill1 nosuch").starts_with("ERR 414"));
+    assert!(c
+        .send("START ushape-object drill1 nosuch")
+        .starts_with("ERR 414"));
     c.ok("START ushape-object drill1 rodtool");
     assert!(c.send("GET axis_rot").starts_with("ERR 409"));
     assert!(c.send("BEGIN TIP 1").starts_with("ERR 409"));

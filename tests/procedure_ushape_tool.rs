@@ -367,20 +367,36 @@ fn ushape_tool_from_the_beam_physics() {
         assert!(r3.starts_with("OK ["), "seed {seed}: {r3}");
         let axis_rot = procedure_support::orient(&sim.cell.ok("GET axis_rot"));
         let axis_truth = rod.dir_e;
-        let ang = cellcal::geometry::angle_between_vectors_deg(&(axis_rot * Vec3::z()), &axis_truth);
+        let ang =
+            cellcal::geometry::angle_between_vectors_deg(&(axis_rot * Vec3::z()), &axis_truth);
         assert!(ang < 0.2, "seed {seed}: axis off by {ang:.3} deg");
         // Tips: the rod tilted about 10 degrees four ways, its tip lifted along the axis
         // from 8 mm below the crossing to 8 mm above.
-        for (k, (rz, ry, rx)) in [(0.0, 0.0, 10.0), (0.0, 10.0, 0.0), (0.0, -8.0, 6.0), (0.0, 6.0, -9.0), (45.0, -9.0, -5.0)]
-            .iter()
-            .enumerate()
+        for (k, (rz, ry, rx)) in [
+            (0.0, 0.0, 10.0),
+            (0.0, 10.0, 0.0),
+            (0.0, -8.0, 6.0),
+            (0.0, 6.0, -9.0),
+            (45.0, -9.0, -5.0),
+        ]
+        .iter()
+        .enumerate()
         {
             let rot = rot_from_euler_zyx_deg(*rz, *ry, *rx) * down;
             let axis_b = rot * rod.dir_e;
             let flange_for_tip = |tip: Vec3| Pose::new(tip - rot * rod.tip_e, rot);
             let from = flange_for_tip(cross_true + axis_b * 8.0);
             let to = flange_for_tip(cross_true - axis_b * 8.0);
-            let r = run_move(&mut sim, &u, &b, &format!("BEGIN TIP {}", k + 1), "END TIP", from, to, 20.0);
+            let r = run_move(
+                &mut sim,
+                &u,
+                &b,
+                &format!("BEGIN TIP {}", k + 1),
+                "END TIP",
+                from,
+                to,
+                20.0,
+            );
             assert!(r.starts_with("OK ["), "seed {seed} tip {k}: {r}");
         }
         let r = sim.cell.send("FINISH");
@@ -389,7 +405,10 @@ fn ushape_tool_from_the_beam_physics() {
         let x = pos(&sim.cell.ok("GET crossing"));
         let tcp_err = (tcp - rod.tip_e).norm();
         let x_err = (x - cross_true).norm();
-        eprintln!("seed {seed}: tcp err {tcp_err:.4} mm, crossing err {x_err:.4} mm, quality {}", sim.cell.ok("GET quality"));
+        eprintln!(
+            "seed {seed}: tcp err {tcp_err:.4} mm, crossing err {x_err:.4} mm, quality {}",
+            sim.cell.ok("GET quality")
+        );
         assert!(tcp_err < 0.1, "seed {seed}: tcp off by {tcp_err:.4} mm");
         assert!(x_err < 0.1, "seed {seed}: crossing off by {x_err:.4} mm");
     }

@@ -20,6 +20,7 @@
 //!   no ramp, the readings go straight from "out of range" to the flat. The edge is then
 //!   the step, midway between the last rejected and the first accepted reading, its
 //!   reading the flat's line there; the spot's partial cover biases it the same way.
+//!
 //! A nominal radius (`NOM RADIUS`) is therefore checked with the solver's 1 mm tolerance.
 //!
 //! Pure state machine: the data arrive in each call's [`Ctx`]; no I/O, no clock.
@@ -89,13 +90,13 @@ pub fn inner_edge(
             "blisk scan: it must start inside the hole (the table or no reading first)",
         ));
     }
-    let (Some(&s_first), Some(&s_before)) = (profile.s.get(first), profile.s.get(first - 1))
-    else {
+    let (Some(&s_first), Some(&s_before)) = (profile.s.get(first), profile.s.get(first - 1)) else {
         return Err(not_enough("blisk scan: too short"));
     };
-    let end = profile.s.partition_point(|v| *v <= s_first + EDGE_WINDOW_MM);
-    let (Some(s_win), Some(r_win)) = (profile.s.get(first..end), profile.r.get(first..end))
-    else {
+    let end = profile
+        .s
+        .partition_point(|v| *v <= s_first + EDGE_WINDOW_MM);
+    let (Some(s_win), Some(r_win)) = (profile.s.get(first..end), profile.r.get(first..end)) else {
         return Err(not_enough("blisk scan: too short"));
     };
     let cfg = edge_config(config, Some(threshold_mm));
@@ -378,6 +379,7 @@ mod tests {
             poses,
             invalid: 0,
             standing: 0,
+            unplaced: 0,
         }
     }
 

@@ -6,7 +6,7 @@
 //! Pure: everything arrives in the [`Ctx`]; nothing here reads a clock or does I/O.
 
 use super::config::ProcedureConfig;
-use crate::align::Aligner;
+use crate::align::{AlignError, Aligner};
 use crate::geometry::{Pose, Rot, Vec3};
 use crate::protocol::reply::ErrorReply;
 use crate::protocol::request::{Nominal, Step};
@@ -121,6 +121,9 @@ pub struct Profile {
     pub invalid: usize,
     /// Readings dropped because the flange had not advanced since the previous one.
     pub standing: usize,
+    /// Readings dropped because they lie outside the sampled pose span (before the first
+    /// or after the last `P` sample of the session).
+    pub unplaced: usize,
 }
 
 impl Profile {
@@ -154,29 +157,38 @@ const MIN_ADVANCE_MM: f64 = 1e-6;
 const MAX_BACKTRACK_MM: f64 = 0.05;
 
 /// The profile of the laser readings in `ctx`'s window. Readings without a distance are
-/// kept as `None` (the edge detector bridges short gaps); a reading the pose stream cannot
-/// place is a sensor error; readings taken while the flange stood still are dropped.
+/// kept as `None` (the edge detector bridges short gaps); readings outside the sampled
+/// pose span are dropped and counted; one inside a gap of the pose stream is a sensor
+/// error; readings taken while the flange stood still are dropped.
 pub fn scan_profile(ctx: &Ctx) -> Result<Profile, ErrorReply> {
     let latency = from_ms(ctx.config.laser_extra_latency_ms);
     let mut poses = Vec::new();
     let mut r = Vec::new();
     let mut invalid = 0;
+    let mut unplaced = 0;
     for reading in ctx.laser {
         let d = reading.value.distance().filter(|d| d.is_finite());
+        let pose = match ctx.track.pose_at(reading.stamp - latency) {
+            Ok(p) => p,
+            Err(AlignError::OutsideSpan { .. }) => {
+                unplaced += 1;
+                continue;
+            }
+            Err(e) => return Err(sensor(format!("scan: {e}"))),
+        };
         if d.is_none() {
             invalid += 1;
         }
-        let pose = ctx
-            .track
-            .pose_at(reading.stamp - latency)
-            .map_err(|e| sensor(format!("scan: {e}")))?;
         poses.push(pose);
         r.push(d);
+    }
+    if unplaced > 0 {
+        tracing::info!(unplaced, "scan: readings outside the sampled poses dropped");
     }
     let valid = r.iter().filter(|v| v.is_some()).count();
     if valid < ctx.config.min_readings {
         return Err(sensor(format!(
-            "scan: {valid} valid laser readings ({invalid} invalid); redo the scan"
+            "scan: {valid} valid laser readings ({invalid} invalid, {unplaced} outside the poses); redo the scan"
         )));
     }
     let (Some(first), Some(last)) = (poses.first(), poses.last()) else {
@@ -194,6 +206,7 @@ pub fn scan_profile(ctx: &Ctx) -> Result<Profile, ErrorReply> {
         poses: Vec::with_capacity(poses.len()),
         invalid,
         standing: 0,
+        unplaced,
     };
     for (pose, reading) in poses.into_iter().zip(r) {
         let s = (pose.trans - origin).dot(&dir);

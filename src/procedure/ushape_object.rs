@@ -132,7 +132,12 @@ impl UshapeObjectRun {
             3 => {
                 self.check_axis_orientation(&fix)?;
                 let residual = self.axis_residual(&fix)?;
-                tracing::info!(step = "loop", n, axis_residual_mm = residual, "loop 3 on the axis");
+                tracing::info!(
+                    step = "loop",
+                    n,
+                    axis_residual_mm = residual,
+                    "loop 3 on the axis"
+                );
                 self.axis_residual_mm = Some(residual);
             }
             _ => {}
@@ -208,7 +213,11 @@ impl UshapeObjectRun {
         let Some(axis) = self.axis else {
             return Err(not_enough("the axis (loops 1 and 2) first"));
         };
-        Ok(distance_to_line(&self.axis_point(third), &axis.point, &axis.dir))
+        Ok(distance_to_line(
+            &self.axis_point(third),
+            &axis.point,
+            &axis.dir,
+        ))
     }
 
     fn check_axis_orientation(&self, third: &LoopFix) -> Result<(), ErrorReply> {

@@ -83,15 +83,14 @@ impl SimCell {
     pub fn feed_laser(&mut self, laser: &mut LaserModel, scene: &Scene, t0: f64, t1: f64) {
         let p = *laser.params();
         // The output averages the samples before `t − switching`: their centre.
-        let delay = p.switching_delay_s + (p.averaging.count() as f64 - 1.0) / 2.0 * p.sampling_period_s;
+        let delay =
+            p.switching_delay_s + (p.averaging.count() as f64 - 1.0) / 2.0 * p.sampling_period_s;
         let period = 0.001;
         let mut t = t0;
         while t <= t1 {
             let value = laser.output(t, &self.robot, scene);
             let stamp = self.daemon(t - delay);
-            self.cell
-                .engine
-                .on_laser(LaserReading { stamp, value });
+            self.cell.engine.on_laser(LaserReading { stamp, value });
             t += period;
         }
     }
