@@ -238,6 +238,13 @@ impl Config {
             }
         }
         positive("storage.drift_limit_mm", self.storage.drift_limit_mm)?;
+        // An infinite or negative limit would pass (or refuse) every result unseen.
+        let p = &self.procedures;
+        positive("procedures.step_timeout_s", p.step_timeout_s)?;
+        positive("procedures.max_mean_mm", p.max_mean_mm)?;
+        positive("procedures.max_max_mm", p.max_max_mm)?;
+        positive("procedures.max_sigma_mm", p.max_sigma_mm)?;
+        positive("procedures.max_sigma_deg", p.max_sigma_deg)?;
         if !LEVELS.contains(&self.log.level.as_str()) {
             return Err(invalid(
                 "log.level",
@@ -289,6 +296,25 @@ mod tests {
         assert!(err("[controller]\nrole = \"client\"\n").starts_with("controller.connect:"));
         assert!(err("[controller]\nlisten = \"1.2.3.4\"\n").contains("t.toml"));
         assert!(err("[nope]\n").contains("unknown field `nope`"));
+    }
+
+    #[test]
+    fn quality_limits_must_be_positive_and_finite() {
+        for key in [
+            "max_mean_mm",
+            "max_max_mm",
+            "max_sigma_mm",
+            "max_sigma_deg",
+            "step_timeout_s",
+        ] {
+            for bad in ["-1", "0", "inf", "nan"] {
+                let e = err(&format!("[procedures]\n{key} = {bad}\n"));
+                assert!(
+                    e.starts_with(&format!("procedures.{key}:")),
+                    "{key} = {bad}: {e}"
+                );
+            }
+        }
     }
 
     #[test]
