@@ -319,10 +319,16 @@ impl Engine {
                 String::new()
             }
             Request::Calc(op) => {
+                // A refused CALC leaves nothing for GET, not the previous answer.
+                self.finished = None;
                 let (body, finished) = self.calc.calc(op, &self.config)?;
+                let quality = finished
+                    .quality
+                    .map(|q| check_quality(&self.config, q))
+                    .transpose()?;
                 self.finished = Some(Finished {
                     literals: finished.literals,
-                    quality: finished.quality,
+                    quality,
                 });
                 body
             }
