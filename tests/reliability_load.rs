@@ -1,0 +1,260 @@
+//! Load: laser frames at 1 kHz through a real pty into `shell::serial` and the daemon,
+//! poses at 50 Hz as `P` lines over TCP and beam-edge bursts into the daemon's edge
+//! channel, for `CELLCAL_SOAK_MINUTES` simulated minutes (default 2; the doc's figure is
+//! 10) on a `VirtualClock`; while it runs, other connections flood malformed lines and a
+//! calculator `CALC TCP` over the socket must still give Table 5's TCP. Nothing may be
+//! dropped (sent = consumed by the `Metrics` counters) and VmRSS must stay flat.
+
+use cellcal::config::Config;
+use cellcal::sensor::{BeamState, EdgeEvent};
+use cellcal::shell::clock::{Clock, VirtualClock};
+use cellcal::shell::daemon::{Daemon, DaemonIo, Metrics};
+use cellcal::shell::serial::{spawn_laser, LaserConfig, LaserMode};
+use cellcal::solve::fourpoint::table5_poses;
+use std::net::SocketAddr;
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::Arc;
+use std::time::Duration;
+use tokio::io::{AsyncBufReadExt, AsyncWriteExt, BufReader};
+use tokio::net::TcpStream;
+use tokio::sync::mpsc;
+use tokio_serial::{SerialPort, SerialStream};
+
+const MS: i64 = 1_000_000;
+
+fn vm_rss_kb() -> u64 {
+    std::fs::read_to_string("/proc/self/status")
+        .ok()
+        .and_then(|s| {
+            s.lines()
+                .find(|l| l.starts_with("VmRSS:"))
+                .and_then(|l| l.split_whitespace().nth(1))
+                .and_then(|v| v.parse().ok())
+        })
+        .unwrap_or(0)
+}
+
+async fn wait_for(counter: &AtomicU64, n: u64) {
+    for _ in 0..3000 {
+        if counter.load(Ordering::SeqCst) >= n {
+            return;
+        }
+        tokio::time::sleep(Duration::from_millis(1)).await;
+    }
+    panic!("counter at {} of {n}", counter.load(Ordering::SeqCst));
+}
+
+struct Line(BufReader<TcpStream>);
+
+impl Line {
+    async fn request(&mut self, line: &str) -> String {
+        let w = self.0.get_mut();
+        w.write_all(format!("{line}\n").as_bytes())
+            .await
+            .expect("write");
+        let mut r = String::new();
+        tokio::time::timeout(Duration::from_secs(10), self.0.read_line(&mut r))
+            .await
+            .expect("reply in time")
+            .expect("read");
+        r.trim_end().to_string()
+    }
+}
+
+/// Connects repeatedly and sends malformed lines until `stop`; returns lines sent.
+async fn flood(addr: SocketAddr, stop: Arc<AtomicBool>) -> u64 {
+    let junk: [&[u8]; 6] = [
+        b"PS NaN 0 0 1 0 0 0\n",
+        b"\xff\xfe\x00garbage\n",
+        b"CALC TCP TCP TCP\n",
+        b"START laser-tool ../../etc\n",
+        &[b'A'; 300],
+        b"\n\n\r\n",
+    ];
+    let mut sent = 0;
+    while !stop.load(Ordering::SeqCst) {
+        let Ok(mut s) = TcpStream::connect(addr).await else {
+            continue;
+        };
+        for j in junk {
+            if s.write_all(j).await.is_err() {
+                break;
+            }
+            sent += 1;
+        }
+        tokio::time::sleep(Duration::from_millis(2)).await;
+    }
+    sent
+}
+
+fn pose_line(t_ms: i64, k: i64) -> String {
+    let a = k as f64 * 0.01;
+    format!(
+        "P {} {:.3} {:.3} {:.3} 1.000000 0.000000 0.000000 0.000000",
+        t_ms % 10_000_000,
+        800.0 + 10.0 * a.cos(),
+        -500.0 + 10.0 * a.sin(),
+        700.0
+    )
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn soak_laser_poses_edges_and_a_flood_lose_nothing() {
+    let minutes: f64 = std::env::var("CELLCAL_SOAK_MINUTES")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(2.0);
+    let seconds = (minutes * 60.0).round() as i64;
+    let clock = VirtualClock::new(1_000 * MS);
+    let (master, slave) = SerialStream::pair().expect("pty");
+    let laser_cfg = LaserConfig {
+        port: slave.name().expect("pty path"),
+        mode: LaserMode::Continuous,
+        baud: 115_200,
+        ..LaserConfig::default()
+    };
+    let codec = laser_cfg.codec().expect("codec");
+    let (ltx, lrx) = mpsc::channel(1024);
+    let laser_task = spawn_laser(laser_cfg, clock.clone(), ltx);
+    let (etx, erx) = mpsc::channel(1024);
+    let mut config = Config::default();
+    config.controller.listen = "127.0.0.1:0".parse().expect("addr");
+    config.controller.rate_limit_per_s = 1e6;
+    config.controller.idle_timeout_s = 1e6;
+    let dir = tempfile::tempdir().expect("tempdir");
+    let d = Daemon::bind(
+        config,
+        dir.path().join("data"),
+        DaemonIo {
+            clock: clock.clone(),
+            laser: Some(lrx),
+            edges: Some(erx),
+        },
+    )
+    .await
+    .expect("bind");
+    let addr = d.local_addr().expect("addr");
+    let m: Arc<Metrics> = d.metrics();
+    let (stop_tx, stop_rx) = tokio::sync::oneshot::channel::<()>();
+    let daemon = tokio::spawn(d.run(async move {
+        let _ = stop_rx.await;
+    }));
+    let mut ctl = Line(BufReader::new(
+        TcpStream::connect(addr).await.expect("connect"),
+    ));
+    assert!(ctl.request("HELLO 1").await.starts_with("OK HELLO"));
+    let stop_flood = Arc::new(AtomicBool::new(false));
+    let floods: Vec<_> = (0..3)
+        .map(|_| tokio::spawn(flood(addr, stop_flood.clone())))
+        .collect();
+
+    let mut master = master;
+    // Prime: the adapter flushes what arrived before it opened the port.
+    while m.laser_readings.load(Ordering::SeqCst) == 0 {
+        master
+            .write_all(&codec.ack_frame(0))
+            .await
+            .expect("pty write");
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    }
+    tokio::time::sleep(Duration::from_millis(50)).await;
+    let primed = m.laser_readings.load(Ordering::SeqCst);
+    let (mut laser_sent, mut poses_sent, mut edges_sent) = (primed, 0u64, 0u64);
+    let requests0 = m.requests.load(Ordering::SeqCst);
+    let rss_start = vm_rss_kb();
+    let mut rss_samples = vec![];
+    let mut seq = 0u64;
+    let mut frames = Vec::with_capacity(1000 * 6);
+    for s in 0..seconds {
+        // One simulated second: 1000 laser frames, 50 poses, a 20-edge burst.
+        for k in 0..50 {
+            frames.clear();
+            for j in 0..20 {
+                let count = ((s * 1000 + k * 20 + j) % 2000 - 1000) as i16;
+                frames.extend_from_slice(&codec.ack_frame(count));
+            }
+            clock.advance_to(1_000 * MS + (s * 1000 + k * 20) * MS);
+            master.write_all(&frames).await.expect("pty write");
+            laser_sent += 20;
+            let t_ms = clock.now() / MS + 5_000;
+            assert_eq!(ctl.request(&pose_line(t_ms, s * 50 + k)).await, "OK");
+            poses_sent += 1;
+        }
+        for b in 0..20u64 {
+            seq += 1;
+            let ev = EdgeEvent {
+                beam: (b % 2 + 1) as u8,
+                state: if b % 4 < 2 {
+                    BeamState::Blocked
+                } else {
+                    BeamState::Clear
+                },
+                stamp: clock.now(),
+                seq,
+            };
+            etx.send(ev).await.expect("edge channel");
+            edges_sent += 1;
+        }
+        wait_for(&m.laser_readings, laser_sent).await;
+        wait_for(&m.edges, edges_sent).await;
+        if s % 10 == 0 {
+            rss_samples.push(vm_rss_kb());
+        }
+    }
+    // The calculator over the socket, under the flood: Table 5's TCP.
+    assert_eq!(ctl.request("CLR").await, "OK");
+    for p in table5_poses() {
+        let q = p.quat_abb();
+        let r = ctl
+            .request(&format!(
+                "PS {:.3} {:.3} {:.3} {:.6} {:.6} {:.6} {:.6}",
+                p.trans.x, p.trans.y, p.trans.z, q[0], q[1], q[2], q[3]
+            ))
+            .await;
+        assert!(r.starts_with("OK"), "{r}");
+    }
+    let tcp = ctl.request("CALC TCP").await;
+    assert!(
+        tcp.starts_with("OK [10.0") || tcp.starts_with("OK [9.99"),
+        "{tcp}"
+    );
+    assert!(tcp.contains(",-20.0") || tcp.contains(",-19.99"), "{tcp}");
+    stop_flood.store(true, Ordering::SeqCst);
+    let mut flooded = 0;
+    for f in floods {
+        flooded += f.await.expect("flood task");
+    }
+    let rss_end = vm_rss_kb();
+    let consumed_laser = m.laser_readings.load(Ordering::SeqCst);
+    let consumed_edges = m.edges.load(Ordering::SeqCst);
+    let requests = m.requests.load(Ordering::SeqCst) - requests0;
+    assert_eq!(consumed_laser, laser_sent, "laser readings lost");
+    assert_eq!(consumed_edges, edges_sent, "edges lost");
+    // Every pose line plus CLR, 4 PS and CALC was handled by the one session's engine.
+    assert_eq!(requests, poses_sent + 6, "requests lost");
+    assert!(
+        m.refused.load(Ordering::SeqCst) > 0,
+        "the flood was never refused"
+    );
+    assert_eq!(m.sessions.load(Ordering::SeqCst), 1);
+    let rss_max = rss_samples.iter().copied().max().unwrap_or(rss_end);
+    let rss_mid = rss_samples
+        .get(rss_samples.len() / 2)
+        .copied()
+        .unwrap_or(rss_end);
+    println!(
+        "soak {seconds} simulated s: laser {laser_sent} sent / {consumed_laser} consumed, \
+         poses {poses_sent} sent / {requests} requests, edges {edges_sent} / {consumed_edges}, \
+         flood {flooded} malformed writes, {} refused connections; VmRSS start {rss_start} kB, \
+         mid {rss_mid} kB, max {rss_max} kB, end {rss_end} kB; CALC TCP {tcp}",
+        m.refused.load(Ordering::SeqCst)
+    );
+    // Flat memory: the second half of the run grows by less than 8 MB.
+    assert!(
+        rss_end < rss_mid + 8 * 1024,
+        "VmRSS grew from {rss_mid} kB to {rss_end} kB"
+    );
+    stop_tx.send(()).expect("daemon alive");
+    daemon.await.expect("join").expect("clean exit");
+    laser_task.abort();
+}
