@@ -22,9 +22,9 @@ use cellcal::protocol::MAX_LINE;
 use cellcal::rapid::literal;
 use cellcal::sensor::optex::{decode_all, Decoded, OptexCodec, FRAME_LEN};
 use cellcal::sensor::Reading;
+use cellcal::shell::clock::monotonic_now;
 use std::panic::{catch_unwind, AssertUnwindSafe};
 use std::path::{Path, PathBuf};
-use std::time::Duration;
 use tokio_util::codec::Decoder;
 
 /// xorshift64*: small, seeded, reproducible.
@@ -214,7 +214,7 @@ fn seed(parser_salt: u64) -> u64 {
     let base = std::env::var("CELLCAL_FUZZ_SEED")
         .ok()
         .and_then(|v| v.parse().ok())
-        .unwrap_or(0x5EED_CE11_CA1u64);
+        .unwrap_or(0x05EE_DCE1_1CA1_u64);
     base ^ parser_salt.wrapping_mul(0x9E37_79B9_7F4A_7C15)
 }
 
@@ -224,13 +224,13 @@ fn fuzz(parser: &str, salt: u64, max_len: usize, check: impl Fn(&[u8]) -> Result
     let corpus: Vec<Vec<u8>> = load_corpus(parser).into_iter().map(|(_, b)| b).collect();
     let n = inputs_per_parser();
     let mut rng = Rng::new(seed(salt));
-    let started = std::time::Instant::now();
-    let mut longest = Duration::ZERO;
+    let started = monotonic_now();
+    let mut longest = 0;
     for i in 0..n {
         let input = mutate(&mut rng, &corpus, max_len);
-        let t0 = std::time::Instant::now();
+        let t0 = monotonic_now();
         let outcome = catch_unwind(AssertUnwindSafe(|| check(&input)));
-        longest = longest.max(t0.elapsed());
+        longest = longest.max(monotonic_now() - t0);
         let show = input.escape_ascii().to_string();
         match outcome {
             Ok(Ok(())) => {}
@@ -241,8 +241,8 @@ fn fuzz(parser: &str, salt: u64, max_len: usize, check: impl Fn(&[u8]) -> Result
     println!(
         "fuzz {parser}: {n} inputs, {} corpus entries, {:.2} s, slowest input {:.3} ms, no panic",
         corpus.len(),
-        started.elapsed().as_secs_f64(),
-        longest.as_secs_f64() * 1e3
+        (monotonic_now() - started) as f64 * 1e-9,
+        longest as f64 * 1e-6
     );
 }
 

@@ -35,11 +35,15 @@ fn vm_rss_kb() -> u64 {
 }
 
 async fn wait_for(counter: &AtomicU64, n: u64) {
-    for _ in 0..3000 {
+    for i in 0..200_000 {
         if counter.load(Ordering::SeqCst) >= n {
             return;
         }
-        tokio::time::sleep(Duration::from_millis(1)).await;
+        if i < 100 {
+            tokio::task::yield_now().await;
+        } else {
+            tokio::time::sleep(Duration::from_micros(100)).await;
+        }
     }
     panic!("counter at {} of {n}", counter.load(Ordering::SeqCst));
 }
@@ -179,6 +183,10 @@ async fn soak_laser_poses_edges_and_a_flood_lose_nothing() {
             let t_ms = clock.now() / MS + 5_000;
             assert_eq!(ctl.request(&pose_line(t_ms, s * 50 + k)).await, "OK");
             poses_sent += 1;
+            // A real sensor never leaves 20 ms inside a frame: let the batch through
+            // before virtual time moves on (the adapter drops partial frames older than
+            // stale_timeout_ms, on the injected clock).
+            wait_for(&m.laser_readings, laser_sent).await;
         }
         for b in 0..20u64 {
             seq += 1;
