@@ -1,7 +1,7 @@
 //! `cellcal plan four-point --reference ORIENT [--max-tilt-deg F] [--poses N]
 //! [--tcp POS --fixed-point POS]`: orientations for the four-point method that minimise the
 //! predicted TCP uncertainty, printed as one JSON object of RAPID literals (format in
-//! `docs/parts/cli-fourpoint.md`).
+//! `docs/cli.md`).
 //!
 //! Shell code: argument checks and printing; planning is in [`crate::solve::planner`].
 

@@ -1,6 +1,6 @@
 //! `cellcal solve four-point --input FILE [--sigma-position-mm F] [--sigma-orientation-deg F]`:
 //! reads flange poses (CSV `x,y,z,q1,q2,q3,q4`, `#` comments), runs the four-point solver
-//! and prints one JSON object. The contract is described in `docs/parts/cli-fourpoint.md`;
+//! and prints one JSON object. The contract is described in `docs/cli.md`;
 //! scripts depend on it, so keys are only ever added.
 //!
 //! Shell code: reads one file and prints; the solving is in [`crate::solve::fourpoint`].
@@ -135,7 +135,7 @@ fn arr(v: &crate::geometry::Vec3) -> serde_json::Value {
     json!([v.x, v.y, v.z])
 }
 
-/// The JSON object printed by the command (keys documented in docs/parts/cli-fourpoint.md).
+/// The JSON object printed by the command (keys documented in docs/cli.md).
 pub fn result_json(r: &FourPointResult, lines: &[usize]) -> serde_json::Value {
     json!({
         "method": r.method.name(),
