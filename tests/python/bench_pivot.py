@@ -3,7 +3,7 @@
 scikit-surgerycalibration's pivot_calibration_aos (if installed) and a plain numpy
 one-step least squares, for Table 5's 4 poses and 100 synthetic poses.
 
-Not a test: run by hand for docs/parts/perf-fourpoint.md.
+Not a test: run by hand for docs/performance.md.
 Usage: python3 tests/python/bench_pivot.py
 """
 import math
