@@ -34,7 +34,7 @@ fn laser_tool_run_reaches_the_engine_and_is_reported() {
 }
 
 #[test]
-#[ignore = "engine refuses END SCAN: readings stamped after the last pose sample (ERR 431)"]
+#[ignore = "finishes now, but the beam direction is 0.2-1.7 deg off and sigma > 0.2 mm (docs/virtual-cell.md)"]
 fn laser_tool_meets_its_limits() {
     for seed in [21, 22] {
         let r = &run("laser-tool", seed)[0];
