@@ -3,6 +3,7 @@
 //! lines, files, signals or the clock.
 pub mod clock;
 pub mod daemon;
+pub mod figure;
 pub mod gpio;
 pub mod link;
 pub mod logging;

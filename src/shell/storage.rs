@@ -1,5 +1,7 @@
 //! Results and history on disk: every finished calibration as JSON under
-//! `<data-dir>/results/<object>/<run-timestamp>-<id>.json`, plus `latest.json` per object.
+//! `<data-dir>/results/<object>/<run-timestamp>-<id>.json`, plus `latest.json` per object,
+//! and beside each history file its figure `<run-timestamp>-<id>.svg`
+//! ([`crate::shell::figure`], best-effort: a figure that fails never fails the save).
 //!
 //! Every file is written atomically (temp file in the same directory, write, fsync,
 //! rename, fsync the directory), so a killed process or a full disk leaves either the old
@@ -270,6 +272,7 @@ impl Storage {
         let name = self.unused_name(&dir, &record);
         let path = write_json_atomic(&dir, &name, &record)?;
         write_json_atomic(&dir, LATEST, &record)?;
+        crate::shell::figure::save_beside(&path, &record);
         let saved = Saved {
             path,
             drift_mm: record.drift_mm,
@@ -306,6 +309,7 @@ impl Storage {
             if let Err(e) = fs::remove_file(old) {
                 tracing::warn!(path = %old.display(), error = %e, "cannot prune old result");
             }
+            let _ = fs::remove_file(old.with_extension("svg"));
         }
     }
 }
