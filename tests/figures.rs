@@ -33,7 +33,11 @@ fn count(svg: &str, tag: &str, c: RGBColor) -> usize {
 }
 
 fn well_formed(svg: &str) {
-    assert!(svg.starts_with("<svg"), "not an SVG: {}", &svg[..svg.len().min(80)]);
+    assert!(
+        svg.starts_with("<svg"),
+        "not an SVG: {}",
+        &svg[..svg.len().min(80)]
+    );
     assert!(svg.trim_end().ends_with("</svg>"));
     assert!(!svg.contains("NaN"), "NaN in the SVG");
 }
@@ -56,7 +60,8 @@ fn synthetic_scan() -> (Vec<f64>, Vec<Option<f64>>) {
 /// A loop of radius 15 mm around (1, 2, 0) through two beams crossing at the origin at
 /// ±40° from x, rod radius 3 mm: the 8 edges in time order.
 fn synthetic_loop() -> Vec<LoopEdge> {
-    let dirs = [40.0_f64, -40.0].map(|a| Vec3::new(a.to_radians().cos(), a.to_radians().sin(), 0.0));
+    let dirs =
+        [40.0_f64, -40.0].map(|a| Vec3::new(a.to_radians().cos(), a.to_radians().sin(), 0.0));
     let centre = Vec3::new(1.0, 2.0, 0.0);
     let at = |th: f64| centre + Vec3::new(th.cos(), th.sin(), 0.0) * 15.0;
     let blocked = |p: &Vec3| dirs.map(|d| p.cross(&d).norm() < 3.0);
@@ -88,7 +93,13 @@ fn scan_figure_has_points_lines_edge_and_missing_readings() {
     assert!((edge.edge_s - 10.0).abs() < 0.05, "edge at {}", edge.edge_s);
     let svg = scan_svg(&s, &r, &edge).unwrap();
     well_formed(&svg);
-    for text in ["travel s along the scan (mm)", "laser reading (mm)", "line 1", "line 2", "edge at s = "] {
+    for text in [
+        "travel s along the scan (mm)",
+        "laser reading (mm)",
+        "line 1",
+        "line 2",
+        "edge at s = ",
+    ] {
         assert!(svg.contains(text), "missing {text:?}");
     }
     let missing = r.iter().filter(|x| x.is_none()).count();
@@ -107,7 +118,11 @@ fn loop_figure_has_eight_edges_four_midpoints_two_beams() {
     let edges = synthetic_loop();
     assert_eq!(edges.len(), 8);
     let result = solve_loop(&edges).unwrap();
-    assert!(result.crossing_flange.norm() < 0.01, "{:?}", result.crossing_flange);
+    assert!(
+        result.crossing_flange.norm() < 0.01,
+        "{:?}",
+        result.crossing_flange
+    );
     let svg = loop_svg(&edges, &result).unwrap();
     well_formed(&svg);
     // 4 blocked triangles and 4 cleared rings, each group with one legend marker.
@@ -118,7 +133,9 @@ fn loop_figure_has_eight_edges_four_midpoints_two_beams() {
         assert_eq!(count(&svg, "polyline", c), 2, "beam line of {}", hex(c));
     }
     assert!(svg.contains("beam 1 line") && svg.contains("beam 2 line"));
-    assert!(svg.contains("crossing, beams&apos; offset") || svg.contains("crossing, beams' offset"));
+    assert!(
+        svg.contains("crossing, beams&apos; offset") || svg.contains("crossing, beams' offset")
+    );
 }
 
 #[test]
@@ -188,7 +205,9 @@ fn scan_window() -> Value {
         .iter()
         .zip(&r)
         .map(|(x, r)| match r {
-            Some(d) => json!({"stamp": ns(x + 0.5), "value": {"status": "valid", "distance_mm": d}}),
+            Some(d) => {
+                json!({"stamp": ns(x + 0.5), "value": {"status": "valid", "distance_mm": d}})
+            }
             None => json!({"stamp": ns(x + 0.5), "value": {"status": "no_target"}}),
         })
         .collect();
@@ -229,7 +248,10 @@ fn loop_window() -> Value {
 
 #[test]
 fn record_figures_rebuild_scans_and_loops() {
-    let laser = record("laser-tool", json!([scan_window(), scan_window(), {"step": "STATION"}]));
+    let laser = record(
+        "laser-tool",
+        json!([scan_window(), scan_window(), {"step": "STATION"}]),
+    );
     let svg = record_svg(&laser).unwrap();
     well_formed(&svg);
     assert!(svg.contains("Scan 1") && svg.contains("Scan 2") && !svg.contains("Scan 3"));
@@ -263,18 +285,21 @@ fn many_scans_are_capped() {
     assert!(svg.contains("first 16 of 20 SCANs"));
 }
 
+type ErrorCheck = fn(&FigureError) -> bool;
+
 #[test]
 fn bad_records_are_errors() {
-    let cases: Vec<(CalibrationRecord, fn(&FigureError) -> bool)> = vec![
+    let cases: Vec<(CalibrationRecord, ErrorCheck)> = vec![
         (record("laser-tool", Value::Null), |e| {
             matches!(e, FigureError::BadInputs { .. })
         }),
         (record("laser-tool", json!([{"step": 5}])), |e| {
             matches!(e, FigureError::BadWindow { index: 0, .. })
         }),
-        (record("laser-tool", json!([{"step": "SCAN", "samples": "x"}])), |e| {
-            matches!(e, FigureError::BadWindow { .. })
-        }),
+        (
+            record("laser-tool", json!([{"step": "SCAN", "samples": "x"}])),
+            |e| matches!(e, FigureError::BadWindow { .. }),
+        ),
         (record("ushape-tool", json!([{"step": "TIP"}])), |e| {
             matches!(e, FigureError::NothingToPlot { step: "LOOP", .. })
         }),
@@ -338,7 +363,9 @@ fn storage_cfg() -> StorageConfig {
 fn storage_writes_the_svg_beside_the_result() {
     let dir = tempfile::tempdir().unwrap();
     let mut s = Storage::open(dir.path(), storage_cfg()).unwrap();
-    let saved = s.save(record("laser-tool", json!([scan_window()]))).unwrap();
+    let saved = s
+        .save(record("laser-tool", json!([scan_window()])))
+        .unwrap();
     let svg = saved.path.with_extension("svg");
     let text = std::fs::read_to_string(&svg).unwrap();
     well_formed(&text);
@@ -369,7 +396,9 @@ fn pruned_results_take_their_svg_along() {
         ..storage_cfg()
     };
     let mut s = Storage::open(dir.path(), cfg).unwrap();
-    let first = s.save(record("laser-tool", json!([scan_window()]))).unwrap();
+    let first = s
+        .save(record("laser-tool", json!([scan_window()])))
+        .unwrap();
     assert!(first.path.with_extension("svg").exists());
     let mut second = record("laser-tool", json!([scan_window()]));
     second.finished_at = "2026-01-01T00:00:08Z".into();
@@ -420,7 +449,11 @@ fn generate_docs_plots() {
         })
         .collect();
     let result = solve_loop(&edges).unwrap();
-    std::fs::write(out.join("utool-loop.svg"), loop_svg(&edges, &result).unwrap()).unwrap();
+    std::fs::write(
+        out.join("utool-loop.svg"),
+        loop_svg(&edges, &result).unwrap(),
+    )
+    .unwrap();
 
     // The first laser-tool scan: radially across the cylinder's inner edge, beam down.
     let mount = LaserMount {
@@ -428,7 +461,10 @@ fn generate_docs_plots() {
         dir_e: v(n.laser.dir_e).normalize(),
     };
     let axis = v(n.cylinder.axis).normalize();
-    let radial = axis.cross(&Vec3::x()).try_normalize(1e-9).unwrap_or_else(Vec3::y);
+    let radial = axis
+        .cross(&Vec3::x())
+        .try_normalize(1e-9)
+        .unwrap_or_else(Vec3::y);
     let centre = v(n.cylinder.centre);
     let half = n.motion.scan_half_length_mm;
     let r = n.cylinder.inner_radius_mm;
@@ -460,5 +496,9 @@ fn generate_docs_plots() {
     }
     let cfg = cellcal::procedure::common::edge_config(&Default::default(), None);
     let edge = detect_edge(&s, &readings, &cfg).unwrap();
-    std::fs::write(out.join("edge-scan.svg"), scan_svg(&s, &readings, &edge).unwrap()).unwrap();
+    std::fs::write(
+        out.join("edge-scan.svg"),
+        scan_svg(&s, &readings, &edge).unwrap(),
+    )
+    .unwrap();
 }

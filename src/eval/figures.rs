@@ -254,13 +254,10 @@ fn draw_marks<DB: DrawingBackend>(
                 .legend(move |(x, y)| Circle::new((x + 10, y), size, c.filled()));
         }
         Shape::Ring => {
-            ctx.draw_series(
-                pts.iter()
-                    .map(|p| Circle::new(*p, size, c.stroke_width(2))),
-            )
-            .map_err(&err)?
-            .label(label)
-            .legend(move |(x, y)| Circle::new((x + 10, y), size, c.stroke_width(2)));
+            ctx.draw_series(pts.iter().map(|p| Circle::new(*p, size, c.stroke_width(2))))
+                .map_err(&err)?
+                .label(label)
+                .legend(move |(x, y)| Circle::new((x + 10, y), size, c.stroke_width(2)));
         }
         Shape::Triangle => {
             ctx.draw_series(
@@ -279,17 +276,17 @@ fn draw_marks<DB: DrawingBackend>(
                 .map_err(&err)?
                 .label(label)
                 .legend(move |(x, y)| {
-                    Rectangle::new([(x + 10 - size, y - size), (x + 10 + size, y + size)], c.filled())
+                    Rectangle::new(
+                        [(x + 10 - size, y - size), (x + 10 + size, y + size)],
+                        c.filled(),
+                    )
                 });
         }
         Shape::Cross => {
-            ctx.draw_series(
-                pts.iter()
-                    .map(|p| Cross::new(*p, size, c.stroke_width(2))),
-            )
-            .map_err(&err)?
-            .label(label)
-            .legend(move |(x, y)| Cross::new((x + 10, y), size, c.stroke_width(2)));
+            ctx.draw_series(pts.iter().map(|p| Cross::new(*p, size, c.stroke_width(2))))
+                .map_err(&err)?
+                .label(label)
+                .legend(move |(x, y)| Cross::new((x + 10, y), size, c.stroke_width(2)));
         }
     }
     Ok(())
@@ -338,12 +335,41 @@ fn draw_panel<DB: DrawingBackend>(
         draw_marks(&mut ctx, &on_axis, &panel.title)?;
     }
     ctx.configure_series_labels()
-        .position(SeriesLabelPosition::UpperRight)
+        .position(emptiest_corner(panel, xr, yr))
         .background_style(WHITE.mix(0.85))
         .border_style(BLACK)
         .draw()
         .map_err(&err)?;
     Ok(())
+}
+
+/// The corner of the plot whose legend-sized box (40 % × 35 %) covers the fewest
+/// points, so that the legend hides as little data as it can.
+fn emptiest_corner(panel: &Panel, xr: (f64, f64), yr: (f64, f64)) -> SeriesLabelPosition {
+    let fx = |x: f64| (x - xr.0) / (xr.1 - xr.0);
+    let fy = |y: f64| (y - yr.0) / (yr.1 - yr.0);
+    let pts: Vec<(f64, f64)> = panel
+        .all_points()
+        .filter(|p| finite(p))
+        .map(|p| (fx(p.0), fy(p.1)))
+        .collect();
+    let inside = |right: bool, top: bool| {
+        pts.iter()
+            .filter(|(x, y)| {
+                (if right { *x > 0.6 } else { *x < 0.4 })
+                    && (if top { *y > 0.65 } else { *y < 0.35 })
+            })
+            .count()
+    };
+    [
+        (SeriesLabelPosition::UpperRight, inside(true, true)),
+        (SeriesLabelPosition::UpperLeft, inside(false, true)),
+        (SeriesLabelPosition::LowerRight, inside(true, false)),
+        (SeriesLabelPosition::LowerLeft, inside(false, false)),
+    ]
+    .into_iter()
+    .min_by_key(|(_, n)| *n)
+    .map_or(SeriesLabelPosition::UpperRight, |(p, _)| p)
 }
 
 /// Renders panels stacked under one caption.
@@ -398,7 +424,11 @@ fn scan_panel(
         ),
         Err(e) => format!("{title}: NO EDGE: {e}"),
     };
-    let mut panel = Panel::new(heading, "travel s along the scan (mm)", "laser reading (mm)");
+    let mut panel = Panel::new(
+        heading,
+        "travel s along the scan (mm)",
+        "laser reading (mm)",
+    );
     panel.marks.push(Marks {
         label: format!("readings ({})", valid.len()),
         points: valid,
@@ -530,7 +560,11 @@ fn loop_panel(
         Ok(r) => (
             format!(
                 "{title}: beams {:.2}° apart, chords {:.2}/{:.2} and {:.2}/{:.2} mm",
-                r.beam_angle_deg, r.chords_mm[0][0], r.chords_mm[0][1], r.chords_mm[1][0], r.chords_mm[1][1]
+                r.beam_angle_deg,
+                r.chords_mm[0][0],
+                r.chords_mm[0][1],
+                r.chords_mm[1][0],
+                r.chords_mm[1][1]
             ),
             "along beam 1 from the crossing (mm)",
             "across beam 1 in the beams' plane (mm)",
@@ -580,7 +614,12 @@ fn loop_panel(
     if let Some(r) = solved {
         panel.marks.push(Marks {
             label: "midpoints (4)".into(),
-            points: r.midpoints.iter().flatten().map(|m| frame.project(m)).collect(),
+            points: r
+                .midpoints
+                .iter()
+                .flatten()
+                .map(|m| frame.project(m))
+                .collect(),
             shape: Shape::Square,
             color: MID_COLOR,
             size: 4,
@@ -638,7 +677,10 @@ pub struct SpeedRow {
 /// them here in any order, and write the returned SVG.
 pub fn precision_vs_speed_svg(rows: &[SpeedRow]) -> Result<String, FigureError> {
     let series = |compensated: bool| -> Series {
-        let mut mine: Vec<&SpeedRow> = rows.iter().filter(|r| r.compensated == compensated).collect();
+        let mut mine: Vec<&SpeedRow> = rows
+            .iter()
+            .filter(|r| r.compensated == compensated)
+            .collect();
         mine.sort_by(|a, b| a.speed_mm_s.total_cmp(&b.speed_mm_s));
         Series {
             label: if compensated {
@@ -764,7 +806,10 @@ fn parse_windows(record: &CalibrationRecord) -> Result<Vec<Window>, FigureError>
     let Some(items) = record.inputs.as_array() else {
         return Err(FigureError::BadInputs {
             object: record.object.clone(),
-            reason: format!("expected an array of step windows, found {}", kind(&record.inputs)),
+            reason: format!(
+                "expected an array of step windows, found {}",
+                kind(&record.inputs)
+            ),
         });
     };
     items
@@ -839,7 +884,10 @@ pub fn record_svg(record: &CalibrationRecord) -> Result<String, FigureError> {
         let panel = if is_scan {
             let (s, r, unplaced) = rebuild_scan(w, &cfg);
             let title = if unplaced > 0 {
-                format!("Scan {} ({unplaced} readings outside the pose samples)", k + 1)
+                format!(
+                    "Scan {} ({unplaced} readings outside the pose samples)",
+                    k + 1
+                )
             } else {
                 format!("Scan {}", k + 1)
             };

@@ -43,7 +43,10 @@ pub fn svg_path_for(json: &Path) -> Option<PathBuf> {
 
 /// Draws `record` and writes it atomically as `<stem>.svg` beside `json`; returns the
 /// SVG's path.
-pub fn write_record_svg(json: &Path, record: &CalibrationRecord) -> Result<PathBuf, FigureWriteError> {
+pub fn write_record_svg(
+    json: &Path,
+    record: &CalibrationRecord,
+) -> Result<PathBuf, FigureWriteError> {
     let bad_path = || FigureWriteError::BadPath(json.to_path_buf());
     let target = svg_path_for(json).ok_or_else(bad_path)?;
     let dir = target.parent().ok_or_else(bad_path)?;
