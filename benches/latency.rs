@@ -83,8 +83,15 @@ fn main() {
         stream,
         line: String::new(),
     };
+    link.request(b"HELLO 1\n");
+    assert!(
+        link.line.starts_with("OK HELLO"),
+        "handshake: {:?}",
+        link.line
+    );
     link.request(b"PING\n");
     println!("reply to PING: {:?}", link.line.trim_end());
+    assert_eq!(link.line.trim_end(), "OK PONG", "the engine answers PING");
     for _ in 0..500 {
         link.request(b"PING\n");
     }

@@ -156,7 +156,7 @@ fn precision_vs_speed_has_both_settings() {
     well_formed(&svg);
     assert!(svg.contains("with latency compensation"));
     assert!(svg.contains("without latency compensation"));
-    assert!(svg.contains("loop speed (mm/s)") && svg.contains("position error (mm)"));
+    assert!(svg.contains("loop speed (mm/s)") && svg.contains("error against truth (mm)"));
     assert!(matches!(
         precision_vs_speed_svg(&[]),
         Err(FigureError::Plot(_))

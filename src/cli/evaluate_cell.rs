@@ -5,6 +5,7 @@
 
 use super::simulate::{simulate, SimulateArgs};
 use super::CliError;
+use crate::eval::figures::{precision_vs_speed_svg, SpeedRow};
 use crate::sim::cell::ProcedureReport;
 
 /// Arguments of the virtual-cell studies.
@@ -25,7 +26,13 @@ pub struct EvalCellArgs {
     /// Print one JSON object.
     #[arg(long)]
     pub json: bool,
+    /// Also run the study with and without latency compensation and write
+    /// `<procedure>_precision_vs_speed.svg` into this folder.
+    #[arg(long)]
+    pub plot: Option<std::path::PathBuf>,
 }
+
+type Row = (u64, f64, ProcedureReport);
 
 fn summary(values: &[f64]) -> (f64, f64) {
     if values.is_empty() {
@@ -36,14 +43,13 @@ fn summary(values: &[f64]) -> (f64, f64) {
     (mean, max)
 }
 
-/// Runs the study of one procedure.
-pub fn run(procedure: &str, args: &EvalCellArgs) -> Result<(), CliError> {
-    if args.seeds == 0 || args.speeds.is_empty() {
-        return Err(CliError::Usage(
-            "--seeds and --speeds must not be empty".into(),
-        ));
-    }
-    let mut rows: Vec<(u64, f64, ProcedureReport)> = Vec::new();
+/// Runs `procedure` for every seed and speed of `args`.
+fn collect_rows(
+    procedure: &str,
+    args: &EvalCellArgs,
+    compensated: bool,
+) -> Result<Vec<Row>, CliError> {
+    let mut rows = Vec::new();
     for &speed in &args.speeds {
         for seed in args.seed..args.seed + args.seeds {
             let sim = SimulateArgs {
@@ -52,7 +58,7 @@ pub fn run(procedure: &str, args: &EvalCellArgs) -> Result<(), CliError> {
                 speed: Some(speed),
                 json: true,
                 realtime: false,
-                no_latency_compensation: args.no_latency_compensation,
+                no_latency_compensation: !compensated,
             };
             let reports = simulate(&sim, &mut |_| {})?;
             let last = reports
@@ -62,6 +68,73 @@ pub fn run(procedure: &str, args: &EvalCellArgs) -> Result<(), CliError> {
                 .ok_or_else(|| CliError::Runtime(format!("{procedure} did not run")))?;
             rows.push((seed, speed, last));
         }
+    }
+    Ok(rows)
+}
+
+/// The error that timing affects: the crossing for the U-tool (its loops), otherwise the
+/// calibrated point.
+fn timing_error(r: &ProcedureReport) -> Option<f64> {
+    r.crossing_error_mm.or(r.position_error_mm)
+}
+
+/// One row of the precision-vs-speed plot per speed.
+fn speed_rows(speeds: &[f64], rows: &[Row], compensated: bool) -> Vec<SpeedRow> {
+    speeds
+        .iter()
+        .filter_map(|&speed| {
+            let errors: Vec<f64> = rows
+                .iter()
+                .filter(|(_, s, _)| *s == speed)
+                .filter_map(|(_, _, r)| timing_error(r))
+                .collect();
+            let (mean_mm, max_mm) = summary(&errors);
+            let min_mm = errors.iter().copied().fold(f64::INFINITY, f64::min);
+            (!errors.is_empty()).then_some(SpeedRow {
+                speed_mm_s: speed,
+                mean_mm,
+                min_mm,
+                max_mm,
+                compensated,
+            })
+        })
+        .collect()
+}
+
+/// Runs the other half of the study (compensation flipped) and writes the SVG.
+fn write_speed_plot(
+    procedure: &str,
+    args: &EvalCellArgs,
+    rows: &[Row],
+    dir: &std::path::Path,
+) -> Result<(), CliError> {
+    let compensated = !args.no_latency_compensation;
+    let other = collect_rows(procedure, args, !compensated)?;
+    let mut plot_rows = speed_rows(&args.speeds, rows, compensated);
+    plot_rows.extend(speed_rows(&args.speeds, &other, !compensated));
+    let svg = precision_vs_speed_svg(&plot_rows)
+        .map_err(|e| CliError::Data(format!("precision-vs-speed plot: {e}")))?;
+    let path = dir.join(format!("{procedure}_precision_vs_speed.svg"));
+    std::fs::create_dir_all(dir)
+        .and_then(|()| std::fs::write(&path, svg))
+        .map_err(|source| CliError::Io {
+            path: path.display().to_string(),
+            source,
+        })?;
+    eprintln!("wrote {}", path.display());
+    Ok(())
+}
+
+/// Runs the study of one procedure.
+pub fn run(procedure: &str, args: &EvalCellArgs) -> Result<(), CliError> {
+    if args.seeds == 0 || args.speeds.is_empty() {
+        return Err(CliError::Usage(
+            "--seeds and --speeds must not be empty".into(),
+        ));
+    }
+    let rows = collect_rows(procedure, args, !args.no_latency_compensation)?;
+    if let Some(dir) = &args.plot {
+        write_speed_plot(procedure, args, &rows, dir)?;
     }
     if args.json {
         let runs: Vec<_> = rows
@@ -117,6 +190,36 @@ pub fn run(procedure: &str, args: &EvalCellArgs) -> Result<(), CliError> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    fn report(crossing: Option<f64>, position: Option<f64>) -> ProcedureReport {
+        ProcedureReport {
+            name: "ushape-tool".into(),
+            ok: true,
+            position_error_mm: position,
+            angle_error_deg: None,
+            duration_s: 1.0,
+            reply: "OK DONE 1".into(),
+            quality: None,
+            crossing_error_mm: crossing,
+            position_error_vec_mm: None,
+            loop_speed_mm_s: 50.0,
+        }
+    }
+
+    #[test]
+    fn speed_rows_summarise_each_speed() {
+        let rows = vec![
+            (1, 50.0, report(Some(0.1), Some(9.0))),
+            (2, 50.0, report(Some(0.3), Some(9.0))),
+            (1, 500.0, report(None, Some(0.2))),
+        ];
+        let out = speed_rows(&[50.0, 500.0, 900.0], &rows, true);
+        assert_eq!(out.len(), 2);
+        assert!((out[0].mean_mm - 0.2).abs() < 1e-12);
+        assert_eq!((out[0].min_mm, out[0].max_mm), (0.1, 0.3));
+        assert_eq!(out[1].mean_mm, 0.2);
+        assert!(out.iter().all(|r| r.compensated));
+    }
 
     #[test]
     fn summary_of_values() {

@@ -695,9 +695,9 @@ pub fn precision_vs_speed_svg(rows: &[SpeedRow]) -> Result<String, FigureError> 
         }
     };
     let chart = Chart {
-        title: "U-tool TCP precision vs loop speed (mean, min–max over seeds)".into(),
+        title: "Error against the truth vs loop speed (mean, min–max over seeds)".into(),
         x_label: "loop speed (mm/s)".into(),
-        y_label: "position error (mm)".into(),
+        y_label: "error against truth (mm)".into(),
         series: [series(true), series(false)]
             .into_iter()
             .filter(|s| !s.points.is_empty())
