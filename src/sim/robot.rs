@@ -16,7 +16,7 @@ use std::f64::consts::TAU;
 
 /// Motion and error parameters of the virtual robot. `Default` is the IRB 1600 of the
 /// report (chapter II: 0.02 mm repeatability, 460°/s axis speed) plus assumed values
-/// where the report is silent (documented in `docs/parts/virtual-cell-models.md`).
+/// where the report is silent (documented in `docs/virtual-cell.md`).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct RobotParams {
     /// Path acceleration and deceleration, mm/s².
