@@ -58,6 +58,7 @@ pub fn simulate(
         loop_speed_mm_s: args.speed,
         realtime: args.realtime,
         latency_compensation: !args.no_latency_compensation,
+        flood: None,
     };
     let rt = tokio::runtime::Builder::new_multi_thread()
         .worker_threads(2)

@@ -37,7 +37,7 @@ use crate::time::Nanos;
 use serde::Serialize;
 use std::cmp::Ordering as CmpOrdering;
 use std::collections::BinaryHeap;
-use std::sync::atomic::Ordering;
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::Arc;
 use std::time::Duration;
 use tokio::io::{AsyncBufReadExt, AsyncWriteExt, BufReader};
@@ -94,7 +94,7 @@ fn io_err(what: &'static str) -> impl FnOnce(std::io::Error) -> CellError {
 }
 
 /// Options of one virtual-cell run.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone)]
 pub struct CellOptions {
     /// The seed of the cell (truth, noise).
     pub seed: u64,
@@ -105,6 +105,11 @@ pub struct CellOptions {
     /// Tell the daemon the sensors' latencies and the link delay (the default); without
     /// it the daemon assumes zero latencies everywhere.
     pub latency_compensation: bool,
+    /// A reliability test: while a procedure's session is open, other connections flood
+    /// the daemon with malformed lines; each refused connection is counted here. Use it
+    /// with one procedure that has no prerequisite (between two sessions a flooding
+    /// connection could take the free session slot).
+    pub flood: Option<Arc<AtomicU64>>,
 }
 
 impl Default for CellOptions {
@@ -114,6 +119,7 @@ impl Default for CellOptions {
             loop_speed_mm_s: None,
             realtime: false,
             latency_compensation: true,
+            flood: None,
         }
     }
 }
@@ -285,6 +291,8 @@ impl Link {
 
 /// The running cell.
 struct Cell<'a> {
+    /// Open while a procedure's session is up: the flooders may connect.
+    flood_gate: Arc<AtomicBool>,
     clock: Arc<VirtualClock>,
     metrics: Arc<Metrics>,
     link: Option<Link>,
@@ -504,6 +512,7 @@ impl Cell<'_> {
         self.link = Some(connect(self.addr).await?);
         let at = self.robot.now();
         let hello = self.request("HELLO 1", at).await?;
+        self.flood_gate.store(true, Ordering::SeqCst);
         (self.out)(format!(
             "[{at:8.3} s] controller connected: HELLO 1 -> {hello}"
         ));
@@ -546,6 +555,7 @@ impl Cell<'_> {
                 Action::Done(outcome) => break outcome,
             }
         };
+        self.flood_gate.store(false, Ordering::SeqCst);
         let duration = match (started, finished) {
             (Some(a), Some(b)) => b - a,
             (Some(a), None) => self.robot.now() - a,
@@ -568,6 +578,51 @@ impl Cell<'_> {
             position_error_vec_mm: error_vector(p, &self.truth, &outcome.results),
             loop_speed_mm_s: nominal.motion.loop_speed_mm_s,
         })
+    }
+}
+
+/// How many connections flood the daemon when [`CellOptions::flood`] is set.
+const FLOODERS: usize = 3;
+
+/// Malformed traffic: an over-long line, bytes that are not ASCII, an unknown command,
+/// a bare CR, a NUL.
+const FLOOD_LINES: [&[u8]; 5] = [
+    &[b'X'; 200],
+    b"P 1 \xff\xfe 3\n",
+    b"FROB 1 2 3\n",
+    b"\r\n",
+    b"HELLO\x001\n",
+];
+
+/// One flooding connection: while the gate is open, connect, write malformed lines, read
+/// the refusal until the daemon closes, count it, repeat.
+async fn flood(
+    addr: std::net::SocketAddr,
+    index: usize,
+    gate: Arc<AtomicBool>,
+    stop: Arc<AtomicBool>,
+    refused: Arc<AtomicU64>,
+) {
+    let mut n = index;
+    while !stop.load(Ordering::SeqCst) {
+        if !gate.load(Ordering::SeqCst) {
+            tokio::time::sleep(Duration::from_millis(1)).await;
+            continue;
+        }
+        let Ok(mut stream) = TcpStream::connect(addr).await else {
+            continue;
+        };
+        n += 1;
+        let _ = stream.write_all(FLOOD_LINES[n % FLOOD_LINES.len()]).await;
+        let mut sink = Vec::new();
+        let read = tokio::io::AsyncReadExt::read_to_end(&mut stream, &mut sink);
+        if tokio::time::timeout(Duration::from_secs(2), read)
+            .await
+            .is_ok()
+            && sink.starts_with(b"ERR 420")
+        {
+            refused.fetch_add(1, Ordering::SeqCst);
+        }
     }
 }
 
@@ -780,7 +835,25 @@ pub async fn run(
         crate::geometry::rot_from_abb([0.0, 1.0, 0.0, 0.0])
             .map_err(|e| CellError::Daemon(e.to_string()))?,
     );
+    let flood_gate = Arc::new(AtomicBool::new(false));
+    let flood_stop = Arc::new(AtomicBool::new(false));
+    let flooders: Vec<_> = opts
+        .flood
+        .iter()
+        .flat_map(|count| {
+            (0..FLOODERS).map(|i| {
+                tokio::spawn(flood(
+                    addr,
+                    i,
+                    flood_gate.clone(),
+                    flood_stop.clone(),
+                    count.clone(),
+                ))
+            })
+        })
+        .collect();
     let mut cell = Cell {
+        flood_gate: flood_gate.clone(),
         clock: clock.clone(),
         metrics,
         link: None,
@@ -813,6 +886,10 @@ pub async fn run(
         reports.push(report);
     }
     drop(cell);
+    flood_stop.store(true, Ordering::SeqCst);
+    for f in flooders {
+        let _ = f.await;
+    }
     let _ = stop_tx.send(());
     let _ = daemon_task.await;
     laser_task.abort();
