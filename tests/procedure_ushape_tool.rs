@@ -228,6 +228,41 @@ fn a_lost_edge_marks_the_loop_invalid() {
 }
 
 #[test]
+fn a_bounce_storm_marks_the_loop_invalid() {
+    let mut cell = Cell::new(ProcedureConfig::default(), 25);
+    cell.ok("START ushape-tool utool4");
+    cell.ok("NOM RADIUS 4");
+    cell.ok("BEGIN LOOP 1");
+    let rot = loop_rot();
+    let fc = crossing() - rot * (axis_e() * 90.0);
+    let path = move |u: f64| {
+        let a = u * std::f64::consts::TAU;
+        Pose::new(fc + Vec3::new(a.cos(), a.sin(), 0.0) * 12.0, rot)
+    };
+    let mut beams = Beams::new();
+    let mut k = 0;
+    cell.motion(754, path, |t, p, c| {
+        k += 1;
+        if k == 300 {
+            // Chatter on beam 1 that outlived the debounce window: 12 real-looking
+            // edges, in sequence, where the rod is nowhere near the beam.
+            for i in 0..12 {
+                c.edge(t + i * 20_000, 1, i % 2 == 0);
+            }
+        }
+        beams.step(t, p, c)
+    });
+    let r = cell.send("END LOOP");
+    println!("bounce storm in a loop: END LOOP -> {r}");
+    assert!(
+        r.starts_with("ERR 4"),
+        "a storm must not give a crossing: {r}"
+    );
+    assert!(!r.starts_with("ERR 409"), "{r}");
+    cell.ok("BEGIN LOOP 1");
+}
+
+#[test]
 fn tip_before_the_axis_is_out_of_order() {
     let mut cell = Cell::new(ProcedureConfig::default(), 24);
     cell.ok("START ushape-tool utool3");
