@@ -37,7 +37,8 @@ pub struct ProcedureConfig {
     pub link_delay_ms: f64,
     /// Longest gap between pose samples that may be interpolated across, ms.
     pub max_sample_gap_ms: f64,
-    /// Pose samples kept per session.
+    /// Pose samples kept per session (30 000: ten minutes at 50 Hz, longer than any run;
+    /// bounds the memory of a session that streams for hours).
     pub sample_capacity: usize,
     /// A `MEASURE` averages the readings of this window before the request, ms.
     pub settle_ms: f64,
@@ -71,7 +72,7 @@ impl Default for ProcedureConfig {
             hysteresis_mm: 0.05,
             link_delay_ms: 7.0,
             max_sample_gap_ms: 50.0,
-            sample_capacity: 200_000,
+            sample_capacity: 30_000,
             settle_ms: 200.0,
             min_readings: 5,
             min_kink: 0.3,
