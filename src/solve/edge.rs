@@ -417,18 +417,21 @@ fn fit_two_segments(
     let yc: Vec<f64> = ys.iter().map(|y| y - y0).collect();
     let sums = PrefixSums::new(&xc, &yc);
     let min_seg = cfg.min_segment_samples;
-    let mut best = (f64::INFINITY, min_seg);
-    for k in min_seg..=m - min_seg {
-        let cost = sums.line(0, k).sse + sums.line(k, m).sse;
-        if cost < best.0 {
-            best = (cost, k);
+    let mut k = best_split(&sums, 0, m, min_seg);
+    // A second corner after the edge (the far end of a bevel) would bend the second
+    // line: the run ends before it, so that only the first edge's two faces are fitted.
+    let m = match later_corner(&sums, &xc, k, m, cfg) {
+        Some(end) => {
+            k = best_split(&sums, 0, end, min_seg);
+            end
         }
-    }
-    let k = best.1;
+        None => m,
+    };
+    let xc = &xc[..m];
     let (mut l1, mut l2) = (sums.line(0, k), sums.line(k, m));
     let mut edge = intersection(&l1, &l2).unwrap_or(xc[k]);
     for _ in 0..4 {
-        let (lo, hi) = exclusion_bounds(&xc, k, edge, cfg);
+        let (lo, hi) = exclusion_bounds(xc, k, edge, cfg);
         l1 = sums.line(0, lo);
         l2 = sums.line(hi, m);
         match intersection(&l1, &l2) {
@@ -466,6 +469,50 @@ fn fit_two_segments(
         run: (first, last),
         n_valid: 0,
     })
+}
+
+/// The split of samples `lo..hi` into two lines with the least squared residual.
+fn best_split(sums: &PrefixSums, lo: usize, hi: usize, min_seg: usize) -> usize {
+    let mut best = (f64::INFINITY, lo + min_seg);
+    for k in lo + min_seg..=hi.saturating_sub(min_seg) {
+        let cost = sums.line(lo, k).sse + sums.line(k, hi).sse;
+        if cost < best.0 {
+            best = (cost, k);
+        }
+    }
+    best.1
+}
+
+/// Where the second segment `k..m` bends significantly again (the same test as the
+/// edge's), as the end of the run: the samples within the corner exclusion before the
+/// bend are left out too. `None` when the segment is straight or too short to tell.
+fn later_corner(
+    sums: &PrefixSums,
+    xc: &[f64],
+    k: usize,
+    m: usize,
+    cfg: &EdgeConfig,
+) -> Option<usize> {
+    let min_seg = cfg.min_segment_samples;
+    // The first corner's blur (about a spot) is not a second corner: search beyond it.
+    let edge_s = *xc.get(k)?;
+    let start = (k..m).find(|&i| (xc[i] - edge_s).abs() >= 2.0 * cfg.corner_exclusion_mm)?;
+    if m < start + 2 * min_seg + 1 {
+        return None;
+    }
+    let j = best_split(sums, start, m, min_seg);
+    let (a, b) = (sums.line(start, j), sums.line(j, m));
+    let change = (a.b - b.b).abs();
+    let five_sigma = 5.0 * (a.var_slope() + b.var_slope()).sqrt();
+    if change < cfg.min_slope_change || change <= five_sigma {
+        return None;
+    }
+    let corner = *xc.get(j)?;
+    let mut end = j;
+    while end > start && (corner - xc[end - 1]).abs() < cfg.corner_exclusion_mm {
+        end -= 1;
+    }
+    Some(end)
 }
 
 fn intersection(l1: &LineStats, l2: &LineStats) -> Option<f64> {
@@ -553,6 +600,32 @@ mod tests {
             assert!(e.sigma_s > 0.0 && e.sigma_s < 0.01, "{}", e.sigma_s);
             assert!((e.edge_s - 10.0).abs() < 6.0 * e.sigma_s + 0.005);
             assert!((e.slopes[1] - 1.0).abs() < 0.01 && e.slopes[0].abs() < 0.01);
+        }
+    }
+
+    /// A bevel that ends in a second face the sensor still reads (the scan ran past the
+    /// bevel's far corner): flat to s = 10, 45° bevel to s = 12, then a shallow face.
+    fn bevel_with_far_corner(x: f64) -> Option<f64> {
+        if x < 10.0 {
+            Some(85.0)
+        } else if x < 12.0 {
+            Some(85.0 + (x - 10.0))
+        } else {
+            Some(87.0 + 0.2 * (x - 12.0))
+        }
+    }
+
+    #[test]
+    fn a_second_corner_does_not_bend_the_bevel_line() {
+        for seed in 0..5 {
+            let (s, r) = scan(5.0, 18.0, 0.01, seed, bevel_with_far_corner);
+            let e = detect_edge(&s, &r, &EdgeConfig::default()).unwrap();
+            assert!((e.edge_s - 10.0).abs() < 0.02, "seed {seed}: {e:?}");
+            assert!(
+                (e.slopes[1] - 1.0).abs() < 0.02,
+                "seed {seed}: {:?}",
+                e.slopes
+            );
         }
     }
 
