@@ -1,14 +1,15 @@
 //! Load: laser frames at 1 kHz through a real pty into `shell::serial` and the daemon,
-//! poses at 50 Hz as `P` lines over TCP and beam-edge bursts into the daemon's edge
-//! channel, for `CELLCAL_SOAK_MINUTES` simulated minutes (default 2; the doc's figure is
+//! poses at 50 Hz as `P` lines over TCP and beam-edge bursts through `ChannelEdgeSource` and the edge
+//! pipeline, for `CELLCAL_SOAK_MINUTES` simulated minutes (default 2; the doc's figure is
 //! 10) on a `VirtualClock`; while it runs, other connections flood malformed lines and a
 //! calculator `CALC TCP` over the socket must still give Table 5's TCP. Nothing may be
 //! dropped (sent = consumed by the `Metrics` counters) and VmRSS must stay flat.
 
 use cellcal::config::Config;
-use cellcal::sensor::{BeamState, EdgeEvent};
+use cellcal::sensor::edges::{EdgeKind, RawEdge};
 use cellcal::shell::clock::{Clock, VirtualClock};
 use cellcal::shell::daemon::{Daemon, DaemonIo, Metrics};
+use cellcal::shell::gpio::{spawn_edge_pipeline, BeamsConfig, ChannelEdgeSource};
 use cellcal::shell::serial::{spawn_laser, LaserConfig, LaserMode};
 use cellcal::solve::fourpoint::table5_poses;
 use std::net::SocketAddr;
@@ -120,7 +121,12 @@ async fn soak_laser_poses_edges_and_a_flood_lose_nothing() {
     let codec = laser_cfg.codec().expect("codec");
     let (ltx, lrx) = mpsc::channel(1024);
     let laser_task = spawn_laser(laser_cfg, clock.clone(), ltx);
-    let (etx, erx) = mpsc::channel(1024);
+    // Edges go the production way: raw kernel-style edges into an `EdgeSource`, through
+    // the pipeline (polarity, debounce, loss check), into the daemon.
+    let beams = BeamsConfig::default();
+    let (etx, source) = ChannelEdgeSource::channel(1024);
+    let (pipe_tx, erx) = mpsc::channel(1024);
+    let edge_task = spawn_edge_pipeline(source, &beams, pipe_tx);
     let mut config = Config::default();
     config.controller.listen = "127.0.0.1:0".parse().expect("addr");
     config.controller.rate_limit_per_s = 1e6;
@@ -167,7 +173,6 @@ async fn soak_laser_poses_edges_and_a_flood_lose_nothing() {
     let requests0 = m.requests.load(Ordering::SeqCst);
     let rss_start = vm_rss_kb();
     let mut rss_samples = vec![];
-    let mut seq = 0u64;
     let mut frames = Vec::with_capacity(1000 * 6);
     for s in 0..seconds {
         // One simulated second: 1000 laser frames, 50 poses, a 20-edge burst.
@@ -189,18 +194,20 @@ async fn soak_laser_poses_edges_and_a_flood_lose_nothing() {
             wait_for(&m.laser_readings, laser_sent).await;
         }
         for b in 0..20u64 {
-            seq += 1;
-            let ev = EdgeEvent {
-                beam: (b % 2 + 1) as u8,
-                state: if b % 4 < 2 {
-                    BeamState::Blocked
-                } else {
-                    BeamState::Clear
-                },
-                stamp: clock.now(),
-                seq,
+            // Beams 1 and 2 alternate; each beam is blocked then cleared, 1 ms apart
+            // (well past the 100 µs debounce window). Light-on: blocked = falling.
+            let line = beams.lines[(b % 2) as usize];
+            let kind = if b % 4 < 2 {
+                EdgeKind::Falling
+            } else {
+                EdgeKind::Rising
             };
-            etx.send(ev).await.expect("edge channel");
+            let raw = RawEdge {
+                line,
+                kind,
+                stamp: clock.now() + b as i64 * 1_000_000,
+            };
+            etx.send(raw).await.expect("edge source");
             edges_sent += 1;
         }
         wait_for(&m.laser_readings, laser_sent).await;
@@ -265,4 +272,5 @@ async fn soak_laser_poses_edges_and_a_flood_lose_nothing() {
     stop_tx.send(()).expect("daemon alive");
     daemon.await.expect("join").expect("clean exit");
     laser_task.abort();
+    edge_task.abort();
 }
