@@ -200,10 +200,11 @@ fn an_outlier_tip_never_gives_an_ok_result() {
     assert!(cell.saved.is_empty());
 }
 
-#[test]
-fn a_lost_edge_marks_the_loop_invalid() {
-    let mut cell = Cell::new(ProcedureConfig::default(), 23);
-    cell.ok("START ushape-tool utool2");
+/// Runs loop 1 of a fresh ushape-tool run, calling `fault` on the cell once, 300 samples
+/// into the loop, and returns the `END LOOP` reply (the loop may be begun again after).
+fn loop_with_fault(seed: u64, object: &str, mut fault: impl FnMut(Nanos, &mut Cell)) -> String {
+    let mut cell = Cell::new(ProcedureConfig::default(), seed);
+    cell.ok(&format!("START ushape-tool {object}"));
     cell.ok("NOM RADIUS 4");
     cell.ok("BEGIN LOOP 1");
     let rot = loop_rot();
@@ -217,49 +218,36 @@ fn a_lost_edge_marks_the_loop_invalid() {
     cell.motion(754, path, |t, p, c| {
         k += 1;
         if k == 300 {
-            c.edge_seq += 1; // one event lost in the kernel FIFO
+            fault(t, c);
         }
         beams.step(t, p, c)
     });
-    let r = cell.send("END LOOP");
-    assert!(r.starts_with("ERR 431"), "{r}");
-    // The loop may be redone.
+    let reply = cell.send("END LOOP");
     cell.ok("BEGIN LOOP 1");
+    reply
+}
+
+#[test]
+fn a_lost_edge_marks_the_loop_invalid() {
+    // One event lost in the kernel FIFO.
+    let r = loop_with_fault(23, "utool2", |_, c| c.edge_seq += 1);
+    assert!(r.starts_with("ERR 431"), "{r}");
 }
 
 #[test]
 fn a_bounce_storm_marks_the_loop_invalid() {
-    let mut cell = Cell::new(ProcedureConfig::default(), 25);
-    cell.ok("START ushape-tool utool4");
-    cell.ok("NOM RADIUS 4");
-    cell.ok("BEGIN LOOP 1");
-    let rot = loop_rot();
-    let fc = crossing() - rot * (axis_e() * 90.0);
-    let path = move |u: f64| {
-        let a = u * std::f64::consts::TAU;
-        Pose::new(fc + Vec3::new(a.cos(), a.sin(), 0.0) * 12.0, rot)
-    };
-    let mut beams = Beams::new();
-    let mut k = 0;
-    cell.motion(754, path, |t, p, c| {
-        k += 1;
-        if k == 300 {
-            // Chatter on beam 1 that outlived the debounce window: 12 real-looking
-            // edges, in sequence, where the rod is nowhere near the beam.
-            for i in 0..12 {
-                c.edge(t + i * 20_000, 1, i % 2 == 0);
-            }
+    // Chatter on beam 1 that outlived the debounce window: 12 real-looking edges, in
+    // sequence, where the rod is nowhere near the beam.
+    let r = loop_with_fault(25, "utool4", |t, c| {
+        for i in 0..12 {
+            c.edge(t + i * 20_000, 1, i % 2 == 0);
         }
-        beams.step(t, p, c)
     });
-    let r = cell.send("END LOOP");
     println!("bounce storm in a loop: END LOOP -> {r}");
     assert!(
-        r.starts_with("ERR 4"),
+        r.starts_with("ERR 432"),
         "a storm must not give a crossing: {r}"
     );
-    assert!(!r.starts_with("ERR 409"), "{r}");
-    cell.ok("BEGIN LOOP 1");
 }
 
 #[test]
