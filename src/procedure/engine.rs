@@ -553,47 +553,31 @@ impl Engine {
             let run = self.running(now)?;
             run.begun.get(&step).copied().unwrap_or(run.step_since)
         };
-        let (laser, edges) = self.window_data(since, now);
-        let ctx = Self::window_ctx(
-            &self.config,
-            &self.track,
-            &laser,
-            &edges,
-            &self.edge_gaps,
-            now,
-            since,
-        );
-        let samples = samples_between(&self.track, since, now);
-        let Some(run) = self.run.as_mut() else {
-            return Err(ErrorReply::new(412, "no procedure is running"));
-        };
-        let _g = run.span.clone().entered();
-        let result = run.procedure.end(step, &ctx);
-        match &result {
-            Ok(body) => {
-                tracing::info!(step = step.name(), result = %body, laser = laser.len(), edges = edges.len(), "step ended")
-            }
-            Err(e) => {
-                tracing::warn!(step = step.name(), code = e.code, reason = %e.reason, "step refused")
-            }
+        let result = self.with_window(since, now, step.name(), |p, ctx| p.end(step, ctx));
+        if let Some(run) = self.run.as_mut() {
+            run.begun.remove(&step);
         }
-        if result.is_ok() {
-            run.inputs.push(window_json(
-                step.name(),
-                since,
-                now,
-                &samples,
-                &laser,
-                &edges,
-            ));
-        }
-        run.begun.remove(&step);
         Ok(Response::line(ok(&result?)))
     }
 
     fn measure(&mut self, now: Nanos, face: u32, index: u32) -> Result<Response, ErrorReply> {
         self.running(now)?;
         let since = now - from_ms(self.config.settle_ms);
+        let label = format!("MEASURE {face} {index}");
+        let result = self.with_window(since, now, &label, |p, ctx| p.measure(face, index, ctx));
+        Ok(Response::line(ok(&result?)))
+    }
+
+    /// Hands the samples, readings and edges of the window `since..now` to `call` (a
+    /// step's `END` or a `MEASURE`), logs the outcome under `label`, and on success keeps
+    /// the window's raw inputs with the run.
+    fn with_window(
+        &mut self,
+        since: Nanos,
+        now: Nanos,
+        label: &str,
+        call: impl FnOnce(&mut dyn Procedure, &Ctx) -> Result<String, ErrorReply>,
+    ) -> Result<String, ErrorReply> {
         let (laser, edges) = self.window_data(since, now);
         let ctx = Self::window_ctx(
             &self.config,
@@ -609,20 +593,21 @@ impl Engine {
             return Err(ErrorReply::new(412, "no procedure is running"));
         };
         let _g = run.span.clone().entered();
-        let result = run.procedure.measure(face, index, &ctx);
+        let result = call(run.procedure.as_mut(), &ctx);
         match &result {
             Ok(body) => {
-                tracing::info!(step = "measure", face, index, result = %body, readings = laser.len(), "point measured")
+                tracing::info!(step = label, result = %body, laser = laser.len(), edges = edges.len(), "step ended")
             }
             Err(e) => {
-                tracing::warn!(step = "measure", face, index, code = e.code, reason = %e.reason, "measure refused")
+                tracing::warn!(step = label, code = e.code, reason = %e.reason, "step refused")
             }
         }
         if result.is_ok() {
+            let name = label.split(' ').next().unwrap_or(label);
             run.inputs
-                .push(window_json("MEASURE", since, now, &samples, &laser, &edges));
+                .push(window_json(name, since, now, &samples, &laser, &edges));
         }
-        Ok(Response::line(ok(&result?)))
+        result
     }
 
     fn finish(&mut self, now: Nanos) -> Result<Response, ErrorReply> {
