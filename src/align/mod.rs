@@ -15,7 +15,10 @@ pub mod delay;
 pub mod interp;
 pub mod offset;
 
-pub use delay::{estimate_residual_delay, DelayEstimate, PassObservation};
+pub use delay::{
+    estimate_delay_from_chords, estimate_residual_delay, ChordDelay, ChordObservation,
+    DelayEstimate, PassObservation,
+};
 pub use interp::Interpolation;
 pub use offset::{OffsetEstimate, CTRL_WRAP_MS};
 
@@ -170,6 +173,21 @@ pub enum AlignError {
     DelayUnobservable {
         /// RMS of `|v_f − v_b|`, mm/s.
         speed_contrast_mm_s: f64,
+    },
+    /// Fewer than two chords: a delay and a width cannot both be fitted.
+    #[error("a delay from chords needs at least 2 chords, got {n}")]
+    TooFewChords {
+        /// How many were given.
+        n: usize,
+    },
+    /// The chords' speed changes are (nearly) alike, e.g. a loop at constant speed: the
+    /// delay cannot be told from the rod's width.
+    #[error("delay unobservable from the chords: their speed changes spread by only {spread_mm_s:.3} mm/s rms (need {min_mm_s} mm/s: cross beams while accelerating)")]
+    ChordDelayUnobservable {
+        /// RMS spread of the speed changes, mm/s.
+        spread_mm_s: f64,
+        /// The least spread that determines a delay, mm/s.
+        min_mm_s: f64,
     },
 }
 

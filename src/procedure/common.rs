@@ -6,7 +6,7 @@
 //! Pure: everything arrives in the [`Ctx`]; nothing here reads a clock or does I/O.
 
 use super::config::ProcedureConfig;
-use crate::align::{AlignError, Aligner};
+use crate::align::{estimate_delay_from_chords, AlignError, Aligner, ChordDelay, ChordObservation};
 use crate::geometry::{Pose, Rot, Vec3};
 use crate::protocol::reply::ErrorReply;
 use crate::protocol::request::{Nominal, Step};
@@ -14,7 +14,7 @@ use crate::record::Quality;
 use crate::sensor::{BeamState, EdgeEvent, LaserReading};
 use crate::solve::edge::{detect_edge, EdgeConfig, EdgeResult};
 use crate::solve::ushape::{self, LoopEdge, LoopResult, UshapeError};
-use crate::time::{from_ms, Nanos};
+use crate::time::{from_ms, to_ms, Nanos};
 use serde_json::{json, Value};
 use std::collections::BTreeMap;
 
@@ -282,6 +282,9 @@ pub struct LoopFix {
     pub rot: Rot,
     /// Unit normal of the beams' plane (B), sign arbitrary.
     pub plane_normal: Vec3,
+    /// The residual delay between the edge stamps and the poses that the loop's chords
+    /// show (reported, not removed; see [`solve_loop`]), or why they show none.
+    pub residual_delay: Result<ChordDelay, String>,
 }
 
 impl LoopFix {
@@ -305,6 +308,14 @@ fn loop_error(e: UshapeError) -> ErrorReply {
 /// axis through the beams' crossing. The hysteresis makes each midpoint lag by half its
 /// width along the motion across the beam; that lag is removed (the two passes of a beam
 /// are opposite, so this changes the beam directions, not the crossing).
+///
+/// The loop also measures the residual delay between the edge stamps and the pose
+/// stream ([`estimate_delay_from_chords`]: from block to clear the rod crosses its own
+/// diameter, so a chord that grows with the speed change across it measures the delay).
+/// It is reported in [`LoopFix::residual_delay`], not removed: a delay moves the crossing
+/// only where the loop accelerates or brakes (≈ 0.06 mm per ms at 300 mm/s), and with
+/// the controller's 1 ms stamps and ±0.5 ms interrupt jitter the chords of one loop carry
+/// ±0.05 mm of timing noise at 300 mm/s, which a fitted delay would only pass on.
 pub fn solve_loop(ctx: &Ctx) -> Result<LoopFix, ErrorReply> {
     if ctx.edges_lost {
         return Err(sensor("lost edge events in the loop; redo it"));
@@ -315,24 +326,21 @@ pub fn solve_loop(ctx: &Ctx) -> Result<LoopFix, ErrorReply> {
             ctx.edges.len()
         )));
     }
-    let mut edges = Vec::with_capacity(8);
-    let mut poses = Vec::with_capacity(8);
-    for e in ctx.edges {
-        let beam = match e.beam {
-            1 => 0,
-            2 => 1,
-            b => return Err(sensor(format!("edge {} from unknown beam {b}", e.seq))),
-        };
-        let pose = pose_at_edge(ctx, e)?;
-        poses.push(pose);
-        edges.push(LoopEdge {
-            beam,
-            blocked: e.state == BeamState::Blocked,
-            flange: pose.trans,
-        });
+    let sightings = loop_sightings(ctx)?;
+    let raw = ushape::solve_loop(&sightings.edges).map_err(loop_error)?;
+    let residual_delay = loop_delay(&sightings, &raw.beam_dirs);
+    match &residual_delay {
+        Ok(d) => tracing::info!(
+            delay_ms = to_ms(d.delay_ns),
+            sigma_ms = d.sigma_ns / 1e6,
+            width_mm = d.width_mm,
+            chord_rms_mm = d.rms_residual_mm,
+            "loop: residual delay from the chords (reported, not removed)"
+        ),
+        Err(why) => tracing::info!(reason = %why, "loop: no residual delay from the chords"),
     }
-    let raw = ushape::solve_loop(&edges).map_err(loop_error)?;
-    let passes = pass_edges(&edges);
+    let edges = &sightings.edges;
+    let passes = pass_edges(edges);
     let half = ctx.config.hysteresis_mm / 2.0;
     let mut midpoints = raw.midpoints;
     for (beam, per_beam) in passes.iter().enumerate() {
@@ -355,7 +363,7 @@ pub fn solve_loop(ctx: &Ctx) -> Result<LoopFix, ErrorReply> {
     }
     ordered.sort_by_key(|(i, _, _)| *i);
     let mids = [0, 1, 2, 3].map(|k| ordered.get(k).map_or((0, Vec3::zeros()), |o| (o.1, o.2)));
-    let Some(rot) = poses.first().map(|p| p.rot) else {
+    let Some(rot) = sightings.rots.first().copied() else {
         return Err(not_enough("loop: no edges"));
     };
     let normal = result.beam_dirs[0].cross(&result.beam_dirs[1]);
@@ -365,7 +373,74 @@ pub fn solve_loop(ctx: &Ctx) -> Result<LoopFix, ErrorReply> {
         mids,
         rot,
         plane_normal,
+        residual_delay,
     })
+}
+
+/// The loop's edges placed on the pose stream: flange position, orientation and (where
+/// the stream gives one) velocity at each edge.
+struct Sightings {
+    edges: Vec<LoopEdge>,
+    rots: Vec<Rot>,
+    velocities: Vec<Result<Vec3, AlignError>>,
+}
+
+/// Places each edge of the window at its stamp less the configured latency.
+fn loop_sightings(ctx: &Ctx) -> Result<Sightings, ErrorReply> {
+    let latency = from_ms(ctx.config.edge_extra_latency_ms);
+    let mut out = Sightings {
+        edges: Vec::with_capacity(ctx.edges.len()),
+        rots: Vec::with_capacity(ctx.edges.len()),
+        velocities: Vec::with_capacity(ctx.edges.len()),
+    };
+    for e in ctx.edges {
+        let beam = match e.beam {
+            1 => 0,
+            2 => 1,
+            b => return Err(sensor(format!("edge {} from unknown beam {b}", e.seq))),
+        };
+        let pose = pose_at_edge(ctx, e)?;
+        out.edges.push(LoopEdge {
+            beam,
+            blocked: e.state == BeamState::Blocked,
+            flange: pose.trans,
+        });
+        out.rots.push(pose.rot);
+        out.velocities
+            .push(ctx.track.velocity_at(e.stamp - latency));
+    }
+    Ok(out)
+}
+
+/// The residual delay the loop's four chords show (`beam_dirs` from the solve), or why
+/// there is none.
+fn loop_delay(s: &Sightings, beam_dirs: &[Vec3; 2]) -> Result<ChordDelay, String> {
+    let mut chords = Vec::with_capacity(4);
+    for (beam, per_beam) in pass_edges(&s.edges).iter().enumerate() {
+        let dir = beam_dirs[beam];
+        for (b, c) in per_beam {
+            let (Some(pb), Some(pc)) = (s.edges.get(*b), s.edges.get(*c)) else {
+                return Err(format!("beam {}: a pass without its edges", beam + 1));
+            };
+            let (Some(vb), Some(vc)) = (s.velocities.get(*b), s.velocities.get(*c)) else {
+                return Err(format!("beam {}: a pass without velocities", beam + 1));
+            };
+            let (vb, vc) = match (vb, vc) {
+                (Ok(vb), Ok(vc)) => (vb, vc),
+                (Err(e), _) | (_, Err(e)) => return Err(format!("velocity at an edge: {e}")),
+            };
+            let motion = pc.flange - pb.flange;
+            let across = motion - dir * motion.dot(&dir);
+            let Some(n) = across.try_normalize(1e-9) else {
+                return Err(format!("beam {}: a pass does not cross the beam", beam + 1));
+            };
+            chords.push(ChordObservation {
+                across_mm: across.norm(),
+                speed_change_mm_s: n.dot(&(vc - vb)),
+            });
+        }
+    }
+    estimate_delay_from_chords(&chords).map_err(|e| e.to_string())
 }
 
 /// For each beam, its two (block, clear) edge-index pairs in the solver's pass order:
@@ -456,5 +531,123 @@ mod tests {
         let turned = crate::geometry::angle_between_deg(&rot, &r);
         let needed = (rot * dir_e).angle(&target).to_degrees();
         assert!((turned - needed).abs() < 1e-9, "{turned} vs {needed}");
+    }
+
+    /// A loop of radius 15 mm around `centre` (start at +x, counter-clockwise) with a
+    /// trapezoidal speed profile (300 mm/s, 2000 mm/s²), after 0.5 s standing; beams at
+    /// ±45° through `cross`, a vertical rod of radius 4 mm with 0.05 mm hysteresis. The
+    /// pose stream is exact (50 Hz, no stamp truncation); the edge stamps are `delay_s`
+    /// late.
+    fn loop_window(delay_s: f64) -> (Aligner, Vec<EdgeEvent>, Vec3) {
+        let centre = Vec3::new(600.0, 0.0, 400.0);
+        let cross = centre + Vec3::new(0.3, -0.2, 0.0);
+        let (v, acc, radius, rod, hyst) = (300.0, 2000.0, 15.0, 4.0, 0.05);
+        let length = std::f64::consts::TAU * radius;
+        let t_acc = v / acc;
+        let t_cruise = (length - v * t_acc) / v;
+        let (start, end) = (0.5, 0.5 + 2.0 * t_acc + t_cruise);
+        let travel = |t: f64| {
+            let t = (t - start).clamp(0.0, end - start);
+            if t < t_acc {
+                0.5 * acc * t * t
+            } else if t < t_acc + t_cruise {
+                0.5 * v * t_acc + v * (t - t_acc)
+            } else {
+                let d = (end - start - t).max(0.0);
+                length - 0.5 * acc * d * d
+            }
+        };
+        let at = |t: f64| {
+            let phi = travel(t) / radius;
+            centre + Vec3::new(radius * phi.cos(), radius * phi.sin(), 0.0)
+        };
+        let rot = crate::geometry::rot_from_euler_zyx_deg(0.0, 180.0, 0.0);
+        let cfg = crate::align::AlignConfig {
+            link_delay_ms: 0.0,
+            stamp_resolution_ms: 0.0,
+            ..Default::default()
+        };
+        let mut track = Aligner::new(&cfg);
+        for k in 0..=((end + 0.5) / 0.02) as usize {
+            let t = k as f64 * 0.02;
+            track
+                .push_sample(t * 1e3, from_ms(t * 1e3), Pose::new(at(t), rot))
+                .unwrap();
+        }
+        let dirs = [
+            Vec3::new(1.0, 1.0, 0.0).normalize(),
+            Vec3::new(1.0, -1.0, 0.0).normalize(),
+        ];
+        let distance = |p: Vec3, d: &Vec3| {
+            let q = p - cross;
+            (q - d * q.dot(d)).norm()
+        };
+        let mut blocked = [false; 2];
+        let mut edges = Vec::new();
+        let step = 2e-6;
+        for k in 0..=((end - start) / step) as usize {
+            let t = start + k as f64 * step;
+            for (b, d) in dirs.iter().enumerate() {
+                let r = distance(at(t), d);
+                let flips = if blocked[b] {
+                    r > rod + hyst / 2.0
+                } else {
+                    r < rod - hyst / 2.0
+                };
+                if flips {
+                    blocked[b] = !blocked[b];
+                    edges.push(EdgeEvent {
+                        beam: b as u8 + 1,
+                        state: if blocked[b] {
+                            BeamState::Blocked
+                        } else {
+                            BeamState::Clear
+                        },
+                        stamp: from_ms((t + delay_s) * 1e3),
+                        seq: edges.len() as u64,
+                    });
+                }
+            }
+        }
+        (track, edges, cross)
+    }
+
+    fn solve_window(delay_s: f64) -> (LoopFix, Vec3) {
+        let (track, edges, cross) = loop_window(delay_s);
+        let config = ProcedureConfig::default();
+        let ctx = Ctx {
+            now: from_ms(3000.0),
+            since: 0,
+            track: &track,
+            laser: &[],
+            edges: &edges,
+            edges_lost: false,
+            config: &config,
+        };
+        (solve_loop(&ctx).unwrap(), cross)
+    }
+
+    #[test]
+    fn a_loop_on_an_exact_pose_stream_finds_the_crossing_and_no_delay() {
+        let (fix, cross) = solve_window(0.0);
+        let err = fix.crossing() - cross;
+        // Tolerance 5 µm: cubic interpolation of 50 Hz samples (~3 µm), 0.6 µm edge step.
+        assert!(Vec3::new(err.x, err.y, 0.0).norm() < 0.005, "{err:?}");
+        let d = fix.residual_delay.clone().unwrap();
+        assert!(to_ms(d.delay_ns).abs() < 0.05, "{d:?}");
+        assert!((d.width_mm - 8.0).abs() < 0.005, "{d:?}");
+    }
+
+    #[test]
+    fn a_loop_measures_a_delay_of_its_edge_stamps() {
+        let (fix, cross) = solve_window(0.002);
+        let d = fix.residual_delay.clone().unwrap();
+        // The accelerating and braking passes see the delay; 0.1 ms covers the
+        // interpolation's ripple on the chords.
+        assert!((to_ms(d.delay_ns) - 2.0).abs() < 0.1, "{d:?}");
+        assert!(d.sigma_ns.is_finite() && d.sigma_ns < 0.2e6, "{d:?}");
+        // The delay it reports, not removes, does move the crossing.
+        let err = fix.crossing() - cross;
+        assert!(Vec3::new(err.x, err.y, 0.0).norm() > 0.02, "{err:?}");
     }
 }
