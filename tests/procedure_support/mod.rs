@@ -3,6 +3,7 @@
 //! let each test feed laser readings and beam edges computed from known geometry.
 #![allow(dead_code)]
 
+pub mod daemon;
 pub mod sim;
 pub mod utool;
 
@@ -28,6 +29,9 @@ pub struct Cell {
     pub edge_seq: u64,
     pub saved: Vec<CalibrationRecord>,
     pub laser_sigma: f64,
+    /// When set, every line, reading and edge goes to this real `cellcal run` instead of
+    /// the in-process `engine`.
+    pub daemon: Option<daemon::RealDaemon>,
 }
 
 impl Cell {
@@ -44,13 +48,34 @@ impl Cell {
             edge_seq: 0,
             saved: vec![],
             laser_sigma: 0.01,
+            daemon: None,
         };
+        assert!(c.send("HELLO 1").starts_with("OK HELLO 1 cellcal"));
+        c
+    }
+
+    /// The same cell played against the real `cellcal run` binary over TCP, a pty and
+    /// `E` lines, paced on the wall clock.
+    pub fn real(config: ProcedureConfig, seed: u64) -> Self {
+        let mut c = Self {
+            engine: Engine::new(config.clone(), vec![]),
+            now: 1_000 * MS,
+            rng: ChaCha8Rng::seed_from_u64(seed),
+            edge_seq: 0,
+            saved: vec![],
+            laser_sigma: 0.01,
+            daemon: None,
+        };
+        c.daemon = Some(daemon::RealDaemon::start(&config, c.now));
         assert!(c.send("HELLO 1").starts_with("OK HELLO 1 cellcal"));
         c
     }
 
     /// Sends one request; every reply must fit a RAPID string.
     pub fn send(&mut self, line: &str) -> String {
+        if let Some(d) = self.daemon.as_mut() {
+            return Self::send_to_daemon(d, self.now, line, &mut self.saved);
+        }
         let Response { reply, effects } = self.engine.handle_line(self.now, line);
         assert!(reply.len() <= 79, "reply too long: {reply}");
         assert!(
@@ -64,6 +89,28 @@ impl Cell {
         reply
     }
 
+    fn send_to_daemon(
+        d: &mut daemon::RealDaemon,
+        now: Nanos,
+        line: &str,
+        saved: &mut Vec<CalibrationRecord>,
+    ) -> String {
+        if line.starts_with("P ") || line.starts_with("E ") {
+            d.post(now, line.to_string());
+            return "OK".into();
+        }
+        let reply = d.request(now, line);
+        assert!(reply.len() <= 79, "reply too long: {reply}");
+        assert!(
+            reply.starts_with("OK") || reply.starts_with("ERR "),
+            "{reply}"
+        );
+        if reply.starts_with("OK DONE") {
+            saved.extend(d.new_records());
+        }
+        reply
+    }
+
     /// Sends and expects `OK`, returning the body.
     pub fn ok(&mut self, line: &str) -> String {
         let r = self.send(line);
@@ -73,7 +120,10 @@ impl Cell {
 
     /// The controller went away.
     pub fn on_disconnect_for_test(&mut self) {
-        self.engine.on_disconnect(self.now);
+        match self.daemon.as_mut() {
+            Some(d) => d.reconnect(self.now),
+            None => self.engine.on_disconnect(self.now),
+        }
         assert_eq!(self.send("STATUS"), "OK IDLE");
     }
 
@@ -146,10 +196,22 @@ impl Cell {
             }
             None => Reading::NoTarget,
         };
-        self.engine.on_laser(LaserReading { stamp: t, value });
+        match self.daemon.as_mut() {
+            Some(d) => d.laser(t, value),
+            None => self.engine.on_laser(LaserReading { stamp: t, value }),
+        }
     }
 
     pub fn edge(&mut self, t: Nanos, beam: u8, blocked: bool) {
+        if let Some(d) = self.daemon.as_mut() {
+            // The alternative wiring: the controller stamps the edge and sends it.
+            let ctrl = t as f64 / MS as f64 + CTRL_OFFSET_MS;
+            d.post(
+                t + LINK_MS * MS,
+                format!("E {ctrl:.3} {beam} {}", u8::from(blocked)),
+            );
+            return;
+        }
         self.edge_seq += 1;
         self.engine.on_edge(EdgeEvent {
             beam,

@@ -1,0 +1,279 @@
+//! The same synthetic cell, played against the real `cellcal run` binary: the controller's
+//! lines go over TCP on 127.0.0.1, the laser's OPTEX frames through a real pseudo-terminal
+//! the daemon reads as its serial port, and the beam edges as the controller's `E` lines
+//! (the alternative wiring). The daemon runs on the wall clock, so the cell is paced: every
+//! event is delivered at its own time, in time order, as a robot cell would deliver it.
+
+use cellcal::procedure::config::ProcedureConfig;
+use cellcal::record::CalibrationRecord;
+use cellcal::sensor::optex::{OptexCodec, OptexFrameConfig};
+use cellcal::sensor::Reading;
+use cellcal::time::Nanos;
+use std::io::{BufRead, BufReader, Write};
+use std::net::{SocketAddr, TcpStream};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::sync::mpsc;
+use std::time::{Duration, Instant};
+
+const READ_TIMEOUT: Duration = Duration::from_secs(20);
+
+/// One thing the cell delivers at a given daemon-clock time.
+enum Due {
+    /// A line the controller sends whose reply must be `OK`.
+    Line(String),
+    /// A laser reading written to the pty.
+    Laser(Reading),
+}
+
+/// A running `cellcal run` and the cell's ends of its socket and serial port.
+pub struct RealDaemon {
+    child: Child,
+    conn: TcpStream,
+    reader: BufReader<TcpStream>,
+    addr: SocketAddr,
+    laser: serialport::TTYPort,
+    _laser_slave: serialport::TTYPort,
+    codec: OptexCodec,
+    log: mpsc::Receiver<String>,
+    data_dir: PathBuf,
+    start: Instant,
+    base: Nanos,
+    queue: Vec<(Nanos, Due)>,
+    /// Record files already reported by [`RealDaemon::new_records`].
+    seen: Vec<PathBuf>,
+    _dir: tempfile::TempDir,
+}
+
+fn config_text(procedures: &ProcedureConfig, laser_port: &Path) -> String {
+    let base = std::fs::read_to_string(
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("config/test-loopback.toml"),
+    )
+    .expect("config/test-loopback.toml");
+    let procedures = toml::to_string(procedures).expect("procedure config as TOML");
+    format!(
+        "{base}\n[laser]\nport = {port:?}\nbaud = 115200\nmode = \"continuous\"\n\
+         response_time_ms = 0.0\naveraging_delay_ms = 0.0\nscale_mm_per_count = 0.001\n\
+         offset_mm = 85.0\nstale_timeout_ms = 50.0\n\n[beams]\nsource = \"controller\"\n\n\
+         [procedures]\n{procedures}",
+        port = laser_port.to_string_lossy(),
+    )
+}
+
+impl RealDaemon {
+    /// Starts the binary on 127.0.0.1 port 0 with `procedures`; daemon-clock time `base`
+    /// is now.
+    pub fn start(procedures: &ProcedureConfig, base: Nanos) -> Self {
+        use serialport::SerialPort;
+        let dir = tempfile::tempdir().expect("tempdir");
+        let (laser, slave) = serialport::TTYPort::pair().expect("pty pair");
+        let slave_path = PathBuf::from(slave.name().expect("pty slave path"));
+        let config = dir.path().join("cellcal.toml");
+        std::fs::write(&config, config_text(procedures, &slave_path)).expect("write config");
+        let data_dir = dir.path().join("data");
+        let mut child = Command::new(env!("CARGO_BIN_EXE_cellcal"))
+            .arg("run")
+            .arg("--config")
+            .arg(&config)
+            .args(["--listen", "127.0.0.1:0", "--data-dir"])
+            .arg(&data_dir)
+            .env_remove("RUST_LOG")
+            .env_remove("NOTIFY_SOCKET")
+            .stdin(Stdio::null())
+            .stdout(Stdio::null())
+            .stderr(Stdio::piped())
+            .spawn()
+            .expect("spawn cellcal run");
+        let log = forward_lines(child.stderr.take().expect("stderr"));
+        let addr = wait_for_address(&log);
+        let (conn, reader) = connect(addr);
+        Self {
+            child,
+            conn,
+            reader,
+            addr,
+            laser,
+            _laser_slave: slave,
+            codec: laser_codec(),
+            log,
+            data_dir,
+            start: wall_now(),
+            base,
+            queue: Vec::new(),
+            seen: Vec::new(),
+            _dir: dir,
+        }
+    }
+
+    /// A controller line sent at `now` that needs no reply but `OK` (`P`, `E`).
+    pub fn post(&mut self, at: Nanos, line: String) {
+        self.queue.push((at, Due::Line(line)));
+    }
+
+    /// A laser reading the sensor emits at `at`.
+    pub fn laser(&mut self, at: Nanos, value: Reading) {
+        self.queue.push((at, Due::Laser(value)));
+    }
+
+    /// Delivers everything due up to `now`, then sends `line` at `now` and returns the reply.
+    pub fn request(&mut self, now: Nanos, line: &str) -> String {
+        self.deliver_until(now);
+        self.sleep_until(now);
+        self.exchange(line)
+    }
+
+    /// The controller went away and came back: a new session.
+    pub fn reconnect(&mut self, now: Nanos) {
+        self.deliver_until(now);
+        let _ = self.conn.shutdown(std::net::Shutdown::Both);
+        std::thread::sleep(Duration::from_millis(50));
+        (self.conn, self.reader) = connect(self.addr);
+        let hello = self.exchange("HELLO 1");
+        assert!(hello.starts_with("OK HELLO 1"), "{hello}");
+    }
+
+    /// Calibration records the daemon has saved since the last call.
+    pub fn new_records(&mut self) -> Vec<CalibrationRecord> {
+        let mut found = Vec::new();
+        for path in record_files(&self.data_dir) {
+            if self.seen.contains(&path) {
+                continue;
+            }
+            let text = std::fs::read_to_string(&path).expect("read record");
+            found.push(serde_json::from_str(&text).expect("record JSON"));
+            self.seen.push(path);
+        }
+        found
+    }
+
+    /// The daemon's stderr so far (for a failing assertion's message).
+    pub fn log_so_far(&self) -> Vec<String> {
+        self.log.try_iter().collect()
+    }
+
+    fn deliver_until(&mut self, now: Nanos) {
+        self.queue.sort_by_key(|(t, _)| *t);
+        let split = self.queue.partition_point(|(t, _)| *t <= now);
+        let due: Vec<_> = self.queue.drain(..split).collect();
+        for (t, what) in due {
+            self.sleep_until(t);
+            match what {
+                Due::Line(line) => {
+                    let reply = self.exchange(&line);
+                    assert_eq!(reply, "OK", "{line}");
+                }
+                Due::Laser(value) => self.write_laser(value),
+            }
+        }
+    }
+
+    fn write_laser(&mut self, value: Reading) {
+        if let Some(frame) = self.codec.reply_frame(value) {
+            self.laser.write_all(&frame).expect("pty write");
+        }
+    }
+
+    fn exchange(&mut self, line: &str) -> String {
+        self.conn
+            .write_all(format!("{line}\n").as_bytes())
+            .expect("send to cellcal");
+        let mut reply = String::new();
+        let n = self
+            .reader
+            .read_line(&mut reply)
+            .expect("reply from cellcal");
+        assert!(n > 0, "cellcal closed the session after {line:?}");
+        reply.trim_end().to_string()
+    }
+
+    fn sleep_until(&self, t: Nanos) {
+        let due = self.start + Duration::from_nanos((t - self.base).max(0) as u64);
+        let now = wall_now();
+        if due > now {
+            std::thread::sleep(due - now);
+        }
+    }
+}
+
+impl Drop for RealDaemon {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+/// The frames the daemon is configured for: the CD22 family, 1 µm a count around 85 mm.
+fn laser_codec() -> OptexCodec {
+    OptexCodec::new(OptexFrameConfig::default(), MM_PER_COUNT, 85.0).expect("codec")
+}
+
+// The pacing needs the wall clock; the daemon under test reads the same one.
+#[allow(clippy::disallowed_methods)]
+fn wall_now() -> Instant {
+    Instant::now()
+}
+
+fn forward_lines(stderr: std::process::ChildStderr) -> mpsc::Receiver<String> {
+    let (tx, rx) = mpsc::channel();
+    std::thread::spawn(move || {
+        for line in BufReader::new(stderr).lines().map_while(Result::ok) {
+            if tx.send(line).is_err() {
+                break;
+            }
+        }
+    });
+    rx
+}
+
+fn wait_for_address(log: &mpsc::Receiver<String>) -> SocketAddr {
+    let mut seen = Vec::new();
+    loop {
+        match log.recv_timeout(READ_TIMEOUT) {
+            Ok(line) if line.contains("listening on ") => {
+                let addr = line
+                    .rsplit("listening on ")
+                    .next()
+                    .and_then(|s| s.split_whitespace().next())
+                    .unwrap_or("");
+                return addr
+                    .parse()
+                    .unwrap_or_else(|_| panic!("bad address in {line:?}"));
+            }
+            Ok(line) => seen.push(line),
+            Err(_) => panic!("cellcal run never listened; it said {seen:#?}"),
+        }
+    }
+}
+
+fn connect(addr: SocketAddr) -> (TcpStream, BufReader<TcpStream>) {
+    let s = TcpStream::connect(addr).expect("connect to cellcal");
+    s.set_read_timeout(Some(READ_TIMEOUT)).expect("timeout");
+    s.set_nodelay(true).expect("nodelay");
+    let reader = BufReader::new(s.try_clone().expect("clone"));
+    (s, reader)
+}
+
+fn record_files(dir: &Path) -> Vec<PathBuf> {
+    let mut out = Vec::new();
+    let mut stack = vec![dir.to_path_buf()];
+    while let Some(d) = stack.pop() {
+        let Ok(entries) = std::fs::read_dir(&d) else {
+            continue;
+        };
+        for e in entries.flatten() {
+            let p = e.path();
+            if p.is_dir() {
+                stack.push(p);
+            } else if p.extension().is_some_and(|x| x == "json")
+                && p.file_name().is_some_and(|n| n != "latest.json")
+            {
+                out.push(p);
+            }
+        }
+    }
+    out.sort();
+    out
+}
+
+/// The laser's mm per count, as the config above says.
+const MM_PER_COUNT: f64 = 0.001;
