@@ -293,17 +293,5 @@ fn three_plane_needs_a_known_laser_tool() {
 /// readings through a pseudo-terminal as OPTEX frames, paced on the wall clock.
 #[test]
 fn laser_tool_then_three_plane_through_the_real_binary() {
-    let beam = Beam::truth();
-    let mut cell = Cell::real(ProcedureConfig::default(), 7);
-    let done = laser_tool_run(&mut cell, &beam);
-    assert!(done.starts_with("OK DONE"), "{done}");
-    let tcp = pos(&cell.ok("GET tframe_trans"));
-    let dir = orient(&cell.ok("GET tframe_rot")) * Vec3::z();
-    let truth = beam.point(STANDOFF);
-    assert!((tcp - truth).norm() < 0.1, "tcp {tcp} truth {truth}");
-    let ang = angle_between_vectors_deg(&dir, &beam.dir);
-    assert!(ang < 0.2, "beam direction off by {ang} deg");
-    assert_eq!(cell.saved.len(), 1, "the daemon saved the run");
-    assert_eq!(cell.saved[0].procedure, "laser-tool");
-    three_plane_with(&mut cell, &beam);
+    procedure_support::through_the_real_binary(laser_tool_round_trip_then_three_plane_uses_it);
 }

@@ -210,3 +210,17 @@ fn order_count_and_refusals() {
     assert!(run.sim.cell.send("ABORT").starts_with("OK ABORTED"));
     assert!(run.sim.cell.saved.is_empty());
 }
+
+/// ushape-object (drill) against the real `cellcal run` binary: lines over TCP on 127.0.0.1, laser
+/// frames through a pseudo-terminal, beam edges as the controller's `E` lines.
+#[test]
+fn drill_tip_and_axis_from_the_beam_physics_through_the_real_binary() {
+    procedure_support::through_the_real_binary(drill_tip_and_axis_from_the_beam_physics);
+}
+
+/// ushape-object, mirror case against the real `cellcal run` binary: lines over TCP on 127.0.0.1, laser
+/// frames through a pseudo-terminal, beam edges as the controller's `E` lines.
+#[test]
+fn fixed_rod_tip_and_axis_in_the_mirror_case_through_the_real_binary() {
+    procedure_support::through_the_real_binary(fixed_rod_tip_and_axis_in_the_mirror_case);
+}

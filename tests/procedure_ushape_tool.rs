@@ -436,3 +436,10 @@ fn ushape_tool_from_the_beam_physics() {
         assert!(x_err < 0.1, "seed {seed}: crossing off by {x_err:.4} mm");
     }
 }
+
+/// ushape-tool, from the beam physics against the real `cellcal run` binary: lines over TCP on 127.0.0.1, laser
+/// frames through a pseudo-terminal, beam edges as the controller's `E` lines.
+#[test]
+fn ushape_tool_from_the_beam_physics_through_the_real_binary() {
+    procedure_support::through_the_real_binary(ushape_tool_from_the_beam_physics);
+}

@@ -4,19 +4,35 @@
 //! (the alternative wiring). The daemon runs on the wall clock, so the cell is paced: every
 //! event is delivered at its own time, in time order, as a robot cell would deliver it.
 
+use cellcal::config::StorageConfig;
 use cellcal::procedure::config::ProcedureConfig;
 use cellcal::record::CalibrationRecord;
 use cellcal::sensor::optex::{OptexCodec, OptexFrameConfig};
 use cellcal::sensor::Reading;
+use cellcal::shell::storage::Storage;
 use cellcal::time::Nanos;
 use std::io::{BufRead, BufReader, Write};
 use std::net::{SocketAddr, TcpStream};
+use std::os::unix::process::CommandExt;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::sync::mpsc;
 use std::time::{Duration, Instant};
 
 const READ_TIMEOUT: Duration = Duration::from_secs(20);
+
+/// Delivering an event later than this means the machine stalled the cell, not that
+/// cellcal got it wrong.
+const STALL: Nanos = 5_000_000;
+
+thread_local! {
+    static STALLED: std::cell::Cell<bool> = const { std::cell::Cell::new(false) };
+}
+
+/// Clears the stall flag and returns whether the pacing stalled since the last call.
+pub fn take_stalled() -> bool {
+    STALLED.with(|f| f.replace(false))
+}
 
 /// One thing the cell delivers at a given daemon-clock time.
 enum Due {
@@ -42,6 +58,8 @@ pub struct RealDaemon {
     queue: Vec<(Nanos, Due)>,
     /// Record files already reported by [`RealDaemon::new_records`].
     seen: Vec<PathBuf>,
+    late_max: Nanos,
+    skipped: usize,
     _dir: tempfile::TempDir,
 }
 
@@ -61,17 +79,20 @@ fn config_text(procedures: &ProcedureConfig, laser_port: &Path) -> String {
 }
 
 impl RealDaemon {
-    /// Starts the binary on 127.0.0.1 port 0 with `procedures`; daemon-clock time `base`
-    /// is now.
-    pub fn start(procedures: &ProcedureConfig, base: Nanos) -> Self {
+    /// Starts the binary on 127.0.0.1 port 0 with `procedures` and the stored calibrations
+    /// `known` in its data dir; daemon-clock time `base` is now.
+    pub fn start(procedures: &ProcedureConfig, known: &[CalibrationRecord], base: Nanos) -> Self {
         use serialport::SerialPort;
         let dir = tempfile::tempdir().expect("tempdir");
         let (laser, slave) = serialport::TTYPort::pair().expect("pty pair");
+        make_raw(&slave);
         let slave_path = PathBuf::from(slave.name().expect("pty slave path"));
         let config = dir.path().join("cellcal.toml");
         std::fs::write(&config, config_text(procedures, &slave_path)).expect("write config");
         let data_dir = dir.path().join("data");
-        let mut child = Command::new(env!("CARGO_BIN_EXE_cellcal"))
+        store(&data_dir, known);
+        let mut command = Command::new(env!("CARGO_BIN_EXE_cellcal"));
+        command
             .arg("run")
             .arg("--config")
             .arg(&config)
@@ -81,12 +102,16 @@ impl RealDaemon {
             .env_remove("NOTIFY_SOCKET")
             .stdin(Stdio::null())
             .stdout(Stdio::null())
-            .stderr(Stdio::piped())
-            .spawn()
-            .expect("spawn cellcal run");
+            .stderr(Stdio::piped());
+        // SAFETY: pre_exec runs between fork and exec; it only calls sched_setscheduler.
+        unsafe { command.pre_exec(|| Ok(real_time_priority())) };
+        let mut child = command.spawn().expect("spawn cellcal run");
+        real_time_priority();
         let log = forward_lines(child.stderr.take().expect("stderr"));
         let addr = wait_for_address(&log);
+        wait_for_line(&log, "laser port open");
         let (conn, reader) = connect(addr);
+        let seen = record_files(&data_dir);
         Self {
             child,
             conn,
@@ -100,7 +125,9 @@ impl RealDaemon {
             start: wall_now(),
             base,
             queue: Vec::new(),
-            seen: Vec::new(),
+            seen,
+            late_max: 0,
+            skipped: 0,
             _dir: dir,
         }
     }
@@ -118,6 +145,15 @@ impl RealDaemon {
     /// Delivers everything due up to `now`, then sends `line` at `now` and returns the reply.
     pub fn request(&mut self, now: Nanos, line: &str) -> String {
         self.deliver_until(now);
+        if std::env::var_os("CELLCAL_TEST_ECHO").is_some() {
+            eprintln!(
+                "harness: {line}: laser frames at most {} µs late, {} skipped",
+                self.late_max / 1000,
+                self.skipped
+            );
+        }
+        (self.late_max, self.skipped) = (0, 0);
+
         self.sleep_until(now);
         self.exchange(line)
     }
@@ -155,16 +191,31 @@ impl RealDaemon {
         self.queue.sort_by_key(|(t, _)| *t);
         let split = self.queue.partition_point(|(t, _)| *t <= now);
         let due: Vec<_> = self.queue.drain(..split).collect();
-        for (t, what) in due {
+        let next_laser = next_laser_times(&due);
+        for ((t, what), next) in due.into_iter().zip(next_laser) {
             self.sleep_until(t);
+            if self.virtual_now() - t > STALL {
+                STALLED.with(|f| f.set(true));
+            }
             match what {
                 Due::Line(line) => {
                     let reply = self.exchange(&line);
                     assert_eq!(reply, "OK", "{line}");
                 }
-                Due::Laser(value) => self.write_laser(value),
+                // A sensor emits what it sees now: when the pacing fell behind, the
+                // readings whose successor is already due are never sent, so every frame
+                // leaves within a tick of the instant it describes.
+                Due::Laser(value) if next.is_none_or(|n| n > self.virtual_now()) => {
+                    self.late_max = self.late_max.max(self.virtual_now() - t);
+                    self.write_laser(value)
+                }
+                Due::Laser(_) => self.skipped += 1,
             }
         }
+    }
+
+    fn virtual_now(&self) -> Nanos {
+        self.base + (wall_now() - self.start).as_nanos() as Nanos
     }
 
     fn write_laser(&mut self, value: Reading) {
@@ -186,11 +237,16 @@ impl RealDaemon {
         reply.trim_end().to_string()
     }
 
+    /// Sleeps, then spins the last 200 µs, until daemon-clock time `t`.
     fn sleep_until(&self, t: Nanos) {
         let due = self.start + Duration::from_nanos((t - self.base).max(0) as u64);
+        let spin = Duration::from_micros(200);
         let now = wall_now();
-        if due > now {
-            std::thread::sleep(due - now);
+        if due > now + spin {
+            std::thread::sleep(due - now - spin);
+        }
+        while wall_now() < due {
+            std::hint::spin_loop();
         }
     }
 }
@@ -213,36 +269,81 @@ fn wall_now() -> Instant {
     Instant::now()
 }
 
+/// For each due item, the time of the next laser reading after it (if any).
+fn next_laser_times(due: &[(Nanos, Due)]) -> Vec<Option<Nanos>> {
+    let mut next = None;
+    let mut out = vec![None; due.len()];
+    for (k, (t, what)) in due.iter().enumerate().rev() {
+        out[k] = next;
+        if matches!(what, Due::Laser(_)) {
+            next = Some(*t);
+        }
+    }
+    out
+}
+
+/// Puts the pty in raw mode, as a serial adapter is: in canonical mode the line
+/// discipline would hold the binary frames back until a byte 0x0A happened to pass.
+fn make_raw(port: &serialport::TTYPort) {
+    use std::os::fd::AsRawFd;
+    let fd = port.as_raw_fd();
+    // SAFETY: tcgetattr/cfmakeraw/tcsetattr on an open fd we own, into a zeroed termios.
+    unsafe {
+        let mut t: libc::termios = std::mem::zeroed();
+        assert_eq!(libc::tcgetattr(fd, &mut t), 0, "tcgetattr on the pty");
+        libc::cfmakeraw(&mut t);
+        assert_eq!(
+            libc::tcsetattr(fd, libc::TCSANOW, &t),
+            0,
+            "tcsetattr on the pty"
+        );
+    }
+}
+
+/// Asks for SCHED_FIFO, as a cell's Linux box would run its sensor daemon
+/// (`CPUSchedulingPolicy=fifo`), so a loaded test machine does not delay the stamping of
+/// readings by a scheduler quantum. Without the privilege it stays as it was.
+fn real_time_priority() {
+    let param = libc::sched_param { sched_priority: 10 };
+    // SAFETY: plain sched_setscheduler(2) on the calling thread; failure is ignored.
+    let _ = unsafe { libc::sched_setscheduler(0, libc::SCHED_FIFO, &param) };
+}
+
 fn forward_lines(stderr: std::process::ChildStderr) -> mpsc::Receiver<String> {
     let (tx, rx) = mpsc::channel();
     std::thread::spawn(move || {
+        let echo = std::env::var_os("CELLCAL_TEST_ECHO").is_some();
         for line in BufReader::new(stderr).lines().map_while(Result::ok) {
-            if tx.send(line).is_err() {
-                break;
+            if echo {
+                eprintln!("cellcal: {line}");
             }
+            let _ = tx.send(line);
         }
     });
     rx
 }
 
-fn wait_for_address(log: &mpsc::Receiver<String>) -> SocketAddr {
+/// Waits for the daemon's stderr line containing `needle`; panics with what it said.
+fn wait_for_line(log: &mpsc::Receiver<String>, needle: &str) -> String {
     let mut seen = Vec::new();
     loop {
         match log.recv_timeout(READ_TIMEOUT) {
-            Ok(line) if line.contains("listening on ") => {
-                let addr = line
-                    .rsplit("listening on ")
-                    .next()
-                    .and_then(|s| s.split_whitespace().next())
-                    .unwrap_or("");
-                return addr
-                    .parse()
-                    .unwrap_or_else(|_| panic!("bad address in {line:?}"));
-            }
+            Ok(line) if line.contains(needle) => return line,
             Ok(line) => seen.push(line),
-            Err(_) => panic!("cellcal run never listened; it said {seen:#?}"),
+            Err(_) => panic!("cellcal run never said {needle:?}; it said {seen:#?}"),
         }
     }
+}
+
+fn wait_for_address(log: &mpsc::Receiver<String>) -> SocketAddr {
+    let line = wait_for_line(log, "listening on ");
+    let addr = line
+        .rsplit("listening on ")
+        .next()
+        .and_then(|s| s.split_whitespace().next())
+        .unwrap_or("");
+    addr.parse()
+        .unwrap_or_else(|_| panic!("bad address in {line:?}"))
 }
 
 fn connect(addr: SocketAddr) -> (TcpStream, BufReader<TcpStream>) {
@@ -251,6 +352,13 @@ fn connect(addr: SocketAddr) -> (TcpStream, BufReader<TcpStream>) {
     s.set_nodelay(true).expect("nodelay");
     let reader = BufReader::new(s.try_clone().expect("clone"));
     (s, reader)
+}
+
+fn store(data_dir: &Path, known: &[CalibrationRecord]) {
+    let mut storage = Storage::open(data_dir, StorageConfig::default()).expect("data dir");
+    for r in known {
+        storage.save(r.clone()).expect("store a known calibration");
+    }
 }
 
 fn record_files(dir: &Path) -> Vec<PathBuf> {

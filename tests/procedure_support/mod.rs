@@ -22,6 +22,34 @@ pub const CTRL_OFFSET_MS: f64 = 5_000.0;
 /// One-way link delay, ms.
 pub const LINK_MS: i64 = 7;
 
+thread_local! {
+    static REAL_BINARY: std::cell::Cell<bool> = const { std::cell::Cell::new(false) };
+}
+
+/// Runs `scenario` with every [`Cell`] it makes played against the real `cellcal run`
+/// binary (TCP on 127.0.0.1, a pty for the laser, `E` lines for the beams, paced on the
+/// wall clock) instead of the in-process engine.
+///
+/// The cell is paced on a shared machine: when a failed attempt had an event delivered
+/// more than 5 ms late (the machine stalled the cell, which a robot cell never does), it
+/// is run again, at most three times in all; a failure without a stall fails at once.
+pub fn through_the_real_binary(scenario: impl Fn() + std::panic::RefUnwindSafe) {
+    REAL_BINARY.with(|f| f.set(true));
+    for attempt in 1..=3 {
+        daemon::take_stalled();
+        let outcome = std::panic::catch_unwind(&scenario);
+        let stalled = daemon::take_stalled();
+        match outcome {
+            Ok(()) => break,
+            Err(_) if stalled && attempt < 3 => {
+                eprintln!("attempt {attempt}: the pacing stalled over 5 ms; running it again")
+            }
+            Err(panic) => std::panic::resume_unwind(panic),
+        }
+    }
+    REAL_BINARY.with(|f| f.set(false));
+}
+
 pub struct Cell {
     pub engine: Engine,
     pub now: Nanos,
@@ -39,10 +67,12 @@ impl Cell {
         Self::with_known(config, seed, vec![])
     }
 
-    /// A cell whose engine knows these stored calibrations.
+    /// A cell whose engine knows these stored calibrations. Inside
+    /// [`through_the_real_binary`] it is the real `cellcal run` that knows them.
     pub fn with_known(config: ProcedureConfig, seed: u64, known: Vec<CalibrationRecord>) -> Self {
+        let real = REAL_BINARY.with(|f| f.get());
         let mut c = Self {
-            engine: Engine::new(config, known),
+            engine: Engine::new(config.clone(), known.clone()),
             now: 1_000 * MS,
             rng: ChaCha8Rng::seed_from_u64(seed),
             edge_seq: 0,
@@ -50,23 +80,9 @@ impl Cell {
             laser_sigma: 0.01,
             daemon: None,
         };
-        assert!(c.send("HELLO 1").starts_with("OK HELLO 1 cellcal"));
-        c
-    }
-
-    /// The same cell played against the real `cellcal run` binary over TCP, a pty and
-    /// `E` lines, paced on the wall clock.
-    pub fn real(config: ProcedureConfig, seed: u64) -> Self {
-        let mut c = Self {
-            engine: Engine::new(config.clone(), vec![]),
-            now: 1_000 * MS,
-            rng: ChaCha8Rng::seed_from_u64(seed),
-            edge_seq: 0,
-            saved: vec![],
-            laser_sigma: 0.01,
-            daemon: None,
-        };
-        c.daemon = Some(daemon::RealDaemon::start(&config, c.now));
+        if real {
+            c.daemon = Some(daemon::RealDaemon::start(&config, &known, c.now));
+        }
         assert!(c.send("HELLO 1").starts_with("OK HELLO 1 cellcal"));
         c
     }
@@ -196,30 +212,40 @@ impl Cell {
             }
             None => Reading::NoTarget,
         };
+        self.laser_reading(LaserReading { stamp: t, value });
+    }
+
+    /// A reading stamped `stamp` (sensor delays already removed).
+    pub fn laser_reading(&mut self, r: LaserReading) {
         match self.daemon.as_mut() {
-            Some(d) => d.laser(t, value),
-            None => self.engine.on_laser(LaserReading { stamp: t, value }),
+            Some(d) => d.laser(r.stamp, r.value),
+            None => self.engine.on_laser(r),
         }
     }
 
     pub fn edge(&mut self, t: Nanos, beam: u8, blocked: bool) {
+        let state = if blocked {
+            BeamState::Blocked
+        } else {
+            BeamState::Clear
+        };
+        self.edge_event(t, beam, state);
+    }
+
+    /// A beam edge at daemon time `t` (amplifier response already removed); with the real
+    /// binary it is the controller that stamps it and sends it as an `E` line (the
+    /// alternative wiring).
+    pub fn edge_event(&mut self, t: Nanos, beam: u8, state: BeamState) {
         if let Some(d) = self.daemon.as_mut() {
-            // The alternative wiring: the controller stamps the edge and sends it.
             let ctrl = t as f64 / MS as f64 + CTRL_OFFSET_MS;
-            d.post(
-                t + LINK_MS * MS,
-                format!("E {ctrl:.3} {beam} {}", u8::from(blocked)),
-            );
+            let s = u8::from(state == BeamState::Blocked);
+            d.post(t + LINK_MS * MS, format!("E {ctrl:.3} {beam} {s}"));
             return;
         }
         self.edge_seq += 1;
         self.engine.on_edge(EdgeEvent {
             beam,
-            state: if blocked {
-                BeamState::Blocked
-            } else {
-                BeamState::Clear
-            },
+            state,
             stamp: t,
             seq: self.edge_seq,
         });

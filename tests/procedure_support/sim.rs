@@ -9,7 +9,7 @@
 use super::Cell;
 use cellcal::geometry::{rot_with_z_along, Pose, Vec3};
 use cellcal::record::{CalibrationRecord, Quality};
-use cellcal::sensor::{BeamState, EdgeEvent, LaserReading};
+use cellcal::sensor::{BeamState, LaserReading};
 use cellcal::sim::beams::BeamEdge;
 use cellcal::sim::laser::LaserModel;
 use cellcal::sim::robot::{Robot, RobotParams};
@@ -63,18 +63,13 @@ impl SimCell {
     /// Feeds beam edges (robot time, output change) with the amplifier response removed.
     pub fn feed_edges(&mut self, edges: &[BeamEdge], response_s: f64) {
         for e in edges {
-            self.cell.edge_seq += 1;
             let stamp = self.daemon(e.t - response_s);
-            self.cell.engine.on_edge(EdgeEvent {
-                beam: e.beam,
-                state: if e.blocked {
-                    BeamState::Blocked
-                } else {
-                    BeamState::Clear
-                },
-                stamp,
-                seq: self.cell.edge_seq,
-            });
+            let state = if e.blocked {
+                BeamState::Blocked
+            } else {
+                BeamState::Clear
+            };
+            self.cell.edge_event(stamp, e.beam, state);
         }
     }
 
@@ -90,7 +85,7 @@ impl SimCell {
         while t <= t1 {
             let value = laser.output(t, &self.robot, scene);
             let stamp = self.daemon(t - delay);
-            self.cell.engine.on_laser(LaserReading { stamp, value });
+            self.cell.laser_reading(LaserReading { stamp, value });
             t += period;
         }
     }
