@@ -104,7 +104,12 @@ impl RealDaemon {
             .stdout(Stdio::null())
             .stderr(Stdio::piped());
         // SAFETY: pre_exec runs between fork and exec; it only calls sched_setscheduler.
-        unsafe { command.pre_exec(|| Ok(real_time_priority())) };
+        unsafe {
+            command.pre_exec(|| {
+                real_time_priority();
+                Ok(())
+            })
+        };
         let mut child = command.spawn().expect("spawn cellcal run");
         real_time_priority();
         let log = forward_lines(child.stderr.take().expect("stderr"));
@@ -205,7 +210,7 @@ impl RealDaemon {
                 // A sensor emits what it sees now: when the pacing fell behind, the
                 // readings whose successor is already due are never sent, so every frame
                 // leaves within a tick of the instant it describes.
-                Due::Laser(value) if next.is_none_or(|n| n > self.virtual_now()) => {
+                Due::Laser(value) if next.map_or(true, |n| n > self.virtual_now()) => {
                     self.late_max = self.late_max.max(self.virtual_now() - t);
                     self.write_laser(value)
                 }
