@@ -2,7 +2,11 @@
 //!
 //! Each `END LOOP` solves the loop's eight edges for the flange position with the rod
 //! axis through the crossing (4.4.1.2); loops 2 (re-centred) and 3 (lifted) give the rod
-//! axis in E. Each `END TIP` takes the flange pose when the last beam cleared during the
+//! axis in E. A loop after those, in the next tip's tilted orientation, aims that tip: it
+//! gives the flange position with the tilted axis through the crossing, so the lift's
+//! recovery (which assumes exactly that) holds whatever the crossing's height. Without
+//! it the four-point fit returns the rod point the tilts pivoted about, not the tip.
+//! Each `END TIP` takes the flange pose when the last beam cleared during the
 //! lift along the axis, and moves it back along the axis by the exact recovery
 //! ([`ushape::recovery_exact`]: the tip centre is `r·|cot φ|` past the crossing when a beam
 //! at angle `φ` to the axis clears; the larger of the two beams' values, the beam that
@@ -41,7 +45,12 @@ struct TipRec {
     corrected: Pose,
     tilt_deg: f64,
     recovery_mm: f64,
+    /// Whether an aim loop in this tip's orientation came just before it.
+    aimed: bool,
 }
+
+/// An aim loop's orientation must match its tip's within this (degrees).
+const AIM_ROT_TOL_DEG: f64 = 0.5;
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 enum Phase {
@@ -159,14 +168,26 @@ impl UshapeToolRun {
             recovery_mm = recovery_mm.max(s);
         }
         let corrected = Pose::new(raw.trans + axis_b * recovery_mm, raw.rot);
-        tracing::info!(step = "tip", tilt_deg, recovery_mm, "tip found");
+        let aimed = self.aimed(&raw);
+        tracing::info!(step = "tip", tilt_deg, recovery_mm, aimed, "tip found");
         self.tips.push(TipRec {
             raw,
             corrected,
             tilt_deg,
             recovery_mm,
+            aimed,
         });
         Ok(format_pos(&corrected.trans))
+    }
+
+    /// Whether the loop just before this tip (one aim loop per tip after the axis loops)
+    /// was in the tip's orientation.
+    fn aimed(&self, raw: &Pose) -> bool {
+        let aim_loops = self.loops.len().saturating_sub(AXIS_LOOPS);
+        aim_loops == self.tips.len() + 1
+            && self.loops.last().is_some_and(|l| {
+                crate::geometry::angle_between_deg(&l.fix.rot, &raw.rot) <= AIM_ROT_TOL_DEG
+            })
     }
 
     fn solve(&self, config: &ProcedureConfig) -> Result<Outcome, ErrorReply> {
@@ -331,6 +352,7 @@ impl Procedure for UshapeToolRun {
                 "corrected": jv(&t.corrected.trans),
                 "tilt_deg": t.tilt_deg,
                 "recovery_mm": t.recovery_mm,
+                "aimed": t.aimed,
             })).collect::<Vec<_>>(),
         })
     }

@@ -57,8 +57,21 @@ fn loop_geom(n: &SequenceNominal, object_radius: f64) -> Result<LoopGeom, Sequen
 /// One loop around `centre`: approach from above the start point, descend, report on,
 /// `BEGIN LOOP k`, circle, `END LOOP` → `var`, report off, retreat up.
 fn beam_loop(seq: &mut Sequence, centre: &str, k: usize, var: &str, g: &LoopGeom, approach: f64) {
-    let start = arr(&g.start);
-    let above = arr(&(g.start + g.normal * g.clearance));
+    beam_loop_offset(seq, centre, Vec3::zeros(), k, var, g, approach);
+}
+
+/// [`beam_loop`] around the target `centre` displaced by `shift` (B).
+fn beam_loop_offset(
+    seq: &mut Sequence,
+    centre: &str,
+    shift: Vec3,
+    k: usize,
+    var: &str,
+    g: &LoopGeom,
+    approach: f64,
+) {
+    let start = arr(&(shift + g.start));
+    let above = arr(&(shift + g.start + g.normal * g.clearance));
     seq.say(format!(
         "loop {k}: around the crossing, radius {} mm",
         g.radius
@@ -68,8 +81,8 @@ fn beam_loop(seq: &mut Sequence, centre: &str, k: usize, var: &str, g: &LoopGeom
     seq.push(Instr::Report(true));
     seq.request(format!("BEGIN LOOP {k}"));
     seq.push(Instr::Circle {
-        centre: Place::at(centre),
-        start,
+        centre: Place::offs(centre, arr(&shift)),
+        start: arr(&g.start),
         normal: arr(&g.normal),
         speed_mm_s: g.speed,
     });
@@ -96,7 +109,8 @@ fn set_from_pos(seq: &mut Sequence, name: &str, pos_var: &str, rot: RotSrc) -> S
     t
 }
 
-/// ushape-tool: loops 1–3 (axis), then K = 4 tilted TIP lifts through the crossing.
+/// ushape-tool: loops 1–3 (axis), then for each of K = 4 tilts an aim loop (4–7) and a
+/// TIP lift through the crossing from the aimed position.
 pub(super) fn ushape_tool(n: &SequenceNominal) -> Result<Sequence, SequenceError> {
     let home = rot("home_rot", n.home_rot)?;
     let crossing = vec3("utool.crossing", n.utool.crossing)?;
@@ -142,9 +156,12 @@ pub(super) fn ushape_tool(n: &SequenceNominal) -> Result<Sequence, SequenceError
     seq.move_l(Place::offs(&l2r, above), approach);
     seq.request_orient("GET axis_rot", "oAxis");
 
-    // TIP k: tilted about four horizontal axes, pivoting about the rod point that loop 2
-    // put at the crossing; start with the tip below the beams, lift along the rod until
-    // both clear.
+    // TIP k: tilted about four horizontal axes. Tilting about the rod point loop 2 put
+    // at the nominal crossing height would miss the true crossing by its height error
+    // times tan(tilt), and the four-point fit cannot see that (it returns the pivot). So
+    // an aim loop in the tilted orientation first finds the flange position with the
+    // tilted axis through the crossing (loop k + 3); the lift starts there, with the tip
+    // below the beams, and goes along the rod until both clear.
     let (u, v) = plane_axes(&g.normal);
     let pivot_e = tip - dir * h0;
     let below = 4.0 + radius * m.tip_tilt_deg.to_radians().tan();
@@ -155,17 +172,26 @@ pub(super) fn ushape_tool(n: &SequenceNominal) -> Result<Sequence, SequenceError
             &nalgebra::Unit::new_normalize(axis),
             m.tip_tilt_deg.to_radians(),
         ) * home;
-        // Flange offset from the loop-2 result: same pivot point in B, tip `below` under
-        // the crossing along the tilted axis.
+        // The aim loop's centre: loop 2's position turned about the nominal pivot.
         let rod_b = rk * dir;
-        let offset = home * pivot_e - rk * tip + rod_b * below;
+        let pivot_shift = home * pivot_e - rk * pivot_e;
         let ok = seq.constant(&format!("pT{}", k + 1), arr(&c1), quat(&rk));
+        let aim = set_from_pos(
+            &mut seq,
+            &format!("pAim{}", k + 1),
+            "posL2",
+            RotSrc::Target(ok.clone()),
+        );
+        let aimed = format!("posT{}", k + 1);
+        beam_loop_offset(&mut seq, &aim, pivot_shift, k + 4, &aimed, &g, approach);
         let t = set_from_pos(
             &mut seq,
             &format!("pTip{}", k + 1),
-            "posL2",
+            &aimed,
             RotSrc::Target(ok),
         );
+        // From the aimed position (pivot at the beams) to the tip `below` under them.
+        let offset = rod_b * (below - h0);
         let start = arr(&offset);
         let end = arr(&(offset - rod_b * (2.0 * below)));
         let above = arr(&(offset - rod_b * (below + g.clearance + h0)));
@@ -320,7 +346,11 @@ mod tests {
                 ("posL1".to_string(), true),
                 ("posL2".to_string(), true),
                 ("posL3".to_string(), true),
-                ("oAxis".to_string(), false)
+                ("oAxis".to_string(), false),
+                ("posT1".to_string(), true),
+                ("posT2".to_string(), true),
+                ("posT3".to_string(), true),
+                ("posT4".to_string(), true)
             ]
         );
     }
