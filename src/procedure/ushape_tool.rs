@@ -47,6 +47,9 @@ struct TipRec {
     recovery_mm: f64,
     /// Whether an aim loop in this tip's orientation came just before it.
     aimed: bool,
+    /// How far the lift moved the axis off the aimed crossing (across the measured
+    /// axis), mm; removed from `corrected`.
+    drift_mm: f64,
 }
 
 /// An aim loop's orientation must match its tip's within this (degrees).
@@ -167,27 +170,38 @@ impl UshapeToolRun {
                 .map_err(|e| refused(format!("tip recovery: {e}")))?;
             recovery_mm = recovery_mm.max(s);
         }
-        let corrected = Pose::new(raw.trans + axis_b * recovery_mm, raw.rot);
-        let aimed = self.aimed(&raw);
-        tracing::info!(step = "tip", tilt_deg, recovery_mm, aimed, "tip found");
+        // A lift not exactly along the rod moves the axis off the crossing the aim loop
+        // found; the tip sits where the axis passes, so take that drift back.
+        let aim = self.aim_loop(&raw).map(|l| l.fix.crossing());
+        let drift = aim.map_or(Vec3::zeros(), |at| {
+            let moved = raw.trans - at;
+            moved - axis_b * moved.dot(&axis_b)
+        });
+        let corrected = Pose::new(raw.trans + axis_b * recovery_mm - drift, raw.rot);
+        let aimed = aim.is_some();
+        let drift_mm = drift.norm();
+        tracing::info!(step = "tip", tilt_deg, recovery_mm, aimed, drift_mm, "tip found");
         self.tips.push(TipRec {
             raw,
             corrected,
             tilt_deg,
             recovery_mm,
             aimed,
+            drift_mm,
         });
         Ok(format_pos(&corrected.trans))
     }
 
-    /// Whether the loop just before this tip (one aim loop per tip after the axis loops)
-    /// was in the tip's orientation.
-    fn aimed(&self, raw: &Pose) -> bool {
+    /// This tip's aim loop: the loop just before it (one per tip after the axis loops),
+    /// if it was in the tip's orientation.
+    fn aim_loop(&self, raw: &Pose) -> Option<&LoopRec> {
         let aim_loops = self.loops.len().saturating_sub(AXIS_LOOPS);
-        aim_loops == self.tips.len() + 1
-            && self.loops.last().is_some_and(|l| {
-                crate::geometry::angle_between_deg(&l.fix.rot, &raw.rot) <= AIM_ROT_TOL_DEG
-            })
+        if aim_loops != self.tips.len() + 1 {
+            return None;
+        }
+        self.loops.last().filter(|l| {
+            crate::geometry::angle_between_deg(&l.fix.rot, &raw.rot) <= AIM_ROT_TOL_DEG
+        })
     }
 
     fn solve(&self, config: &ProcedureConfig) -> Result<Outcome, ErrorReply> {
@@ -353,6 +367,7 @@ impl Procedure for UshapeToolRun {
                 "tilt_deg": t.tilt_deg,
                 "recovery_mm": t.recovery_mm,
                 "aimed": t.aimed,
+                "drift_mm": t.drift_mm,
             })).collect::<Vec<_>>(),
         })
     }

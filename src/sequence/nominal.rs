@@ -174,7 +174,7 @@ impl Default for MotionNominal {
             loop_height_mm: 30.0,
             lift_mm: 20.0,
             tip_speed_mm_s: 20.0,
-            tip_tilt_deg: 12.0,
+            tip_tilt_deg: 25.0,
             station_tilt_deg: 10.0,
             settle_s: 0.3,
             clearance_mm: 25.0,

@@ -160,11 +160,15 @@ pub(super) fn ushape_tool(n: &SequenceNominal) -> Result<Sequence, SequenceError
     // at the nominal crossing height would miss the true crossing by its height error
     // times tan(tilt), and the four-point fit cannot see that (it returns the pivot). So
     // an aim loop in the tilted orientation first finds the flange position with the
-    // tilted axis through the crossing (loop k + 3); the lift starts there, with the tip
-    // below the beams, and goes along the rod until both clear.
+    // tilted axis through the crossing (loop k + 3). That loop runs with the tip just
+    // below the beams (`depth`, room for the crossing's height error), so the lift that
+    // follows, along the nominal rod direction, is short: a rod tilted off nominal moves
+    // its axis off the crossing by the lift times that angle (cellcal corrects with the
+    // measured axis, and the short lift keeps what it cannot correct small).
     let (u, v) = plane_axes(&g.normal);
     let pivot_e = tip - dir * h0;
     let below = 4.0 + radius * m.tip_tilt_deg.to_radians().tan();
+    let depth = below + 2.0;
     for k in 0..4 {
         let phi = (k as f64) * 90.0_f64.to_radians();
         let axis = u * phi.cos() + v * phi.sin();
@@ -172,9 +176,10 @@ pub(super) fn ushape_tool(n: &SequenceNominal) -> Result<Sequence, SequenceError
             &nalgebra::Unit::new_normalize(axis),
             m.tip_tilt_deg.to_radians(),
         ) * home;
-        // The aim loop's centre: loop 2's position turned about the nominal pivot.
+        // The aim loop's centre: loop 2's position turned about the nominal pivot, then
+        // moved along the rod until the tip is `depth` under the beams.
         let rod_b = rk * dir;
-        let pivot_shift = home * pivot_e - rk * pivot_e;
+        let aim_shift = home * pivot_e - rk * pivot_e + rod_b * (depth - h0);
         let ok = seq.constant(&format!("pT{}", k + 1), arr(&c1), quat(&rk));
         let aim = set_from_pos(
             &mut seq,
@@ -183,18 +188,17 @@ pub(super) fn ushape_tool(n: &SequenceNominal) -> Result<Sequence, SequenceError
             RotSrc::Target(ok.clone()),
         );
         let aimed = format!("posT{}", k + 1);
-        beam_loop_offset(&mut seq, &aim, pivot_shift, k + 4, &aimed, &g, approach);
+        beam_loop_offset(&mut seq, &aim, aim_shift, k + 4, &aimed, &g, approach);
         let t = set_from_pos(
             &mut seq,
             &format!("pTip{}", k + 1),
             &aimed,
             RotSrc::Target(ok),
         );
-        // From the aimed position (pivot at the beams) to the tip `below` under them.
-        let offset = rod_b * (below - h0);
-        let start = arr(&offset);
-        let end = arr(&(offset - rod_b * (2.0 * below)));
-        let above = arr(&(offset - rod_b * (below + g.clearance + h0)));
+        // The lift starts at the aimed position and ends with the tip `below` above.
+        let start = [0.0; 3];
+        let end = arr(&(-rod_b * (depth + below)));
+        let above = arr(&(-rod_b * (depth + g.clearance + h0)));
         seq.say(format!(
             "tip {}: tilted {} deg, lifting through the crossing",
             k + 1,
