@@ -77,8 +77,12 @@ impl Beams {
 
 /// A horizontal 12 mm loop at 100 mm/s around flange centre `fc`.
 fn run_loop(cell: &mut Cell, n: usize, fc: Vec3) -> Vec3 {
+    run_loop_in(cell, n, fc, loop_rot())
+}
+
+/// [`run_loop`] with the flange in orientation `rot`.
+fn run_loop_in(cell: &mut Cell, n: usize, fc: Vec3, rot: Rot) -> Vec3 {
     cell.ok(&format!("BEGIN LOOP {n}"));
-    let rot = loop_rot();
     let path = move |u: f64| {
         let a = u * std::f64::consts::TAU;
         Pose::new(fc + Vec3::new(a.cos(), a.sin(), 0.0) * 12.0, rot)
@@ -181,6 +185,28 @@ fn ushape_tool_round_trip() {
     assert!(cell.ok("GET quality").starts_with("mean="));
     assert_eq!(cell.saved.len(), 1);
     assert!(cell.saved[0].literals.contains_key("crossing"));
+}
+
+#[test]
+fn an_aim_loop_takes_back_a_lift_that_drifts_off_the_aimed_axis() {
+    let mut cell = Cell::new(ProcedureConfig::default(), 23);
+    axis_loops(&mut cell);
+    for k in 0..4 {
+        let rot = tip_rot(k);
+        let u_b = rot * axis_e();
+        // Centred 0.6 mm off: the aim loop finds where the tilted axis meets the crossing.
+        let guess = crossing() + u_b * 10.0 - rot * tcp_e() + Vec3::new(0.5, -0.3, 0.0);
+        let aimed = run_loop_in(&mut cell, 4 + k, guess, rot);
+        let off = (axis_in_plane(&Pose::new(aimed, rot)) - crossing()).norm();
+        assert!(off < 0.05, "aim loop {} off by {off} mm", k + 1);
+        // The lift runs 0.6 mm beside the aimed axis (the edges come as if it did not).
+        let side = u_b.cross(&Vec3::z()).normalize() * 0.6;
+        run_tip(&mut cell, k, side);
+    }
+    let r = cell.send("FINISH");
+    assert!(r.starts_with("OK DONE"), "{r}");
+    let tcp = pos(&cell.ok("GET tframe_trans"));
+    assert!((tcp - tcp_e()).norm() < 0.1, "tcp {tcp} truth {}", tcp_e());
 }
 
 #[test]

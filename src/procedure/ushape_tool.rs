@@ -47,6 +47,8 @@ struct TipRec {
     recovery_mm: f64,
     /// Whether an aim loop in this tip's orientation came just before it.
     aimed: bool,
+    /// Loops done when this tip ended.
+    loops_before: usize,
     /// How far the lift moved the axis off the aimed crossing (across the measured
     /// axis), mm; removed from `corrected`.
     drift_mm: f64,
@@ -180,28 +182,36 @@ impl UshapeToolRun {
         let corrected = Pose::new(raw.trans + axis_b * recovery_mm - drift, raw.rot);
         let aimed = aim.is_some();
         let drift_mm = drift.norm();
-        tracing::info!(step = "tip", tilt_deg, recovery_mm, aimed, drift_mm, "tip found");
+        tracing::info!(
+            step = "tip",
+            tilt_deg,
+            recovery_mm,
+            aimed,
+            drift_mm,
+            "tip found"
+        );
         self.tips.push(TipRec {
             raw,
             corrected,
             tilt_deg,
             recovery_mm,
             aimed,
+            loops_before: self.loops.len(),
             drift_mm,
         });
         Ok(format_pos(&corrected.trans))
     }
 
-    /// This tip's aim loop: the loop just before it (one per tip after the axis loops),
-    /// if it was in the tip's orientation.
+    /// This tip's aim loop: the last loop, if it came after the axis loops and the
+    /// previous tip, in this tip's orientation.
     fn aim_loop(&self, raw: &Pose) -> Option<&LoopRec> {
-        let aim_loops = self.loops.len().saturating_sub(AXIS_LOOPS);
-        if aim_loops != self.tips.len() + 1 {
+        let after = self.tips.last().map_or(AXIS_LOOPS, |t| t.loops_before);
+        if self.loops.len() <= after {
             return None;
         }
-        self.loops.last().filter(|l| {
-            crate::geometry::angle_between_deg(&l.fix.rot, &raw.rot) <= AIM_ROT_TOL_DEG
-        })
+        self.loops
+            .last()
+            .filter(|l| crate::geometry::angle_between_deg(&l.fix.rot, &raw.rot) <= AIM_ROT_TOL_DEG)
     }
 
     fn solve(&self, config: &ProcedureConfig) -> Result<Outcome, ErrorReply> {

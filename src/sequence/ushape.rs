@@ -160,7 +160,7 @@ pub(super) fn ushape_tool(n: &SequenceNominal) -> Result<Sequence, SequenceError
     // at the nominal crossing height would miss the true crossing by its height error
     // times tan(tilt), and the four-point fit cannot see that (it returns the pivot). So
     // an aim loop in the tilted orientation first finds the flange position with the
-    // tilted axis through the crossing (loop k + 3). That loop runs with the tip just
+    // tilted axis through the crossing (loop k + 4, k = 0..3). That loop runs with the tip just
     // below the beams (`depth`, room for the crossing's height error), so the lift that
     // follows, along the nominal rod direction, is short: a rod tilted off nominal moves
     // its axis off the crossing by the lift times that angle (cellcal corrects with the
