@@ -47,7 +47,7 @@ fn ushape_tool_runs_to_a_saved_result_within_its_time() {
 }
 
 #[test]
-#[ignore = "TCP 0.3-1.8 mm off along the rod axis (docs/virtual-cell.md); limit 0.05 mm"]
+#[ignore = "TCP 0.07-0.24 mm off, mostly across the rod (aimed tips; seeds 1-3 at 300-500 mm/s), about the crossing's own error; limit 0.05 mm"]
 fn ushape_tool_meets_the_precision_limit_at_full_speed() {
     for seed in [11, 12, 13] {
         for speed in [300.0, 500.0] {
@@ -82,7 +82,7 @@ fn ushape_object_runs_after_its_prerequisite_within_its_time() {
 }
 
 #[test]
-#[ignore = "tip 0.2-1.9 mm off along the axis (docs/virtual-cell.md); limit 0.05 mm, 0.1 deg"]
+#[ignore = "tip 0.14-0.37 mm, axis 0.19-0.55 deg off (seeds 2, 11, 12), quality gate refused on seeds 1 and 3; limit 0.05 mm, 0.1 deg"]
 fn ushape_object_meets_its_limits() {
     for seed in [11, 12] {
         let reports = run("ushape-object", seed, Some(400.0));
