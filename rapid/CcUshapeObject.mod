@@ -23,7 +23,7 @@ MODULE CcUshapeObject
     TPWrite "ushape-object: coaxial object on the flange";
     CcRequest "START ushape-object tCcDrill tCcRod", "OK RUN";
     CcRequest "NOM MOUNT flange", "OK";
-    TPWrite "loop 1: around the crossing, radius 15 mm";
+    TPWrite "loop 1: around the crossing, radius 15 mm, counter-clockwise";
     MoveL Offs(pL1,15,0,25), vCc500, fine, tool0 \WObj:=wobj0;
     MoveL Offs(pL1,15,0,0), vCc500, fine, tool0 \WObj:=wobj0;
     CcReportOn;
@@ -53,7 +53,7 @@ MODULE CcUshapeObject
     pL3 := CRobT(\Tool:=tool0 \WObj:=wobj0);
     pL3.rot := oAxis;
     pL3.trans := posL1;
-    TPWrite "loop 3: around the crossing, radius 15 mm";
+    TPWrite "loop 3: around the crossing, radius 15 mm, counter-clockwise";
     MoveL Offs(pL3,15,0,25), vCc500, fine, tool0 \WObj:=wobj0;
     MoveL Offs(pL3,15,0,0), vCc500, fine, tool0 \WObj:=wobj0;
     CcReportOn;

@@ -37,7 +37,7 @@ MODULE CcUshapeTool
     TPWrite "ushape-tool: U-tool crossing and rod calibrator TCP";
     CcRequest "START ushape-tool tCcRod", "OK RUN";
     CcRequest "NOM RADIUS 6", "OK";
-    TPWrite "loop 1: around the crossing, radius 15 mm";
+    TPWrite "loop 1: around the crossing, radius 15 mm, counter-clockwise";
     MoveL Offs(pL1,15,0,25), vCc500, fine, tool0 \WObj:=wobj0;
     MoveL Offs(pL1,15,0,0), vCc500, fine, tool0 \WObj:=wobj0;
     CcReportOn;
@@ -50,13 +50,13 @@ MODULE CcUshapeTool
     MoveL Offs(pL1,15,0,25), vCc500, fine, tool0 \WObj:=wobj0;
     pL2 := pL1;
     pL2.trans := posL1;
-    TPWrite "loop 2: around the crossing, radius 15 mm";
+    TPWrite "loop 2: around the crossing, radius 15 mm, clockwise";
     MoveL Offs(pL2,15,0,25), vCc500, fine, tool0 \WObj:=wobj0;
     MoveL Offs(pL2,15,0,0), vCc500, fine, tool0 \WObj:=wobj0;
     CcReportOn;
     CcRequest "BEGIN LOOP 2", "OK";
-    MoveC Offs(pL2,0,15,0), Offs(pL2,-15,0,0), vCc400, z1, tool0 \WObj:=wobj0;
-    MoveC Offs(pL2,0,-15,0), Offs(pL2,15,0,0), vCc400, fine, tool0 \WObj:=wobj0;
+    MoveC Offs(pL2,0,-15,0), Offs(pL2,-15,0,0), vCc400, z1, tool0 \WObj:=wobj0;
+    MoveC Offs(pL2,0,15,0), Offs(pL2,15,0,0), vCc400, fine, tool0 \WObj:=wobj0;
     CcPoseNow;
     CcRequestPos "END LOOP", posL2;
     CcReportOff;
@@ -77,7 +77,7 @@ MODULE CcUshapeTool
     CcRequestOrient "GET axis_rot", oAxis;
     pAim1 := pT1;
     pAim1.trans := posL2;
-    TPWrite "loop 4: around the crossing, radius 15 mm";
+    TPWrite "loop 4: around the crossing, radius 15 mm, counter-clockwise";
     MoveL Offs(pAim1,15,-38.544,37.657), vCc500, fine, tool0 \WObj:=wobj0;
     MoveL Offs(pAim1,15,-38.544,12.657), vCc500, fine, tool0 \WObj:=wobj0;
     CcReportOn;
@@ -102,7 +102,7 @@ MODULE CcUshapeTool
     MoveL Offs(pTip1,0,-26.962,57.82), vCc500, fine, tool0 \WObj:=wobj0;
     pAim2 := pT2;
     pAim2.trans := posL2;
-    TPWrite "loop 5: around the crossing, radius 15 mm";
+    TPWrite "loop 5: around the crossing, radius 15 mm, counter-clockwise";
     MoveL Offs(pAim2,53.544,0,37.657), vCc500, fine, tool0 \WObj:=wobj0;
     MoveL Offs(pAim2,53.544,0,12.657), vCc500, fine, tool0 \WObj:=wobj0;
     CcReportOn;
@@ -127,7 +127,7 @@ MODULE CcUshapeTool
     MoveL Offs(pTip2,26.962,0,57.82), vCc500, fine, tool0 \WObj:=wobj0;
     pAim3 := pT3;
     pAim3.trans := posL2;
-    TPWrite "loop 6: around the crossing, radius 15 mm";
+    TPWrite "loop 6: around the crossing, radius 15 mm, counter-clockwise";
     MoveL Offs(pAim3,15,38.544,37.657), vCc500, fine, tool0 \WObj:=wobj0;
     MoveL Offs(pAim3,15,38.544,12.657), vCc500, fine, tool0 \WObj:=wobj0;
     CcReportOn;
@@ -152,7 +152,7 @@ MODULE CcUshapeTool
     MoveL Offs(pTip3,0,26.962,57.82), vCc500, fine, tool0 \WObj:=wobj0;
     pAim4 := pT4;
     pAim4.trans := posL2;
-    TPWrite "loop 7: around the crossing, radius 15 mm";
+    TPWrite "loop 7: around the crossing, radius 15 mm, counter-clockwise";
     MoveL Offs(pAim4,-23.544,0,37.657), vCc500, fine, tool0 \WObj:=wobj0;
     MoveL Offs(pAim4,-23.544,0,12.657), vCc500, fine, tool0 \WObj:=wobj0;
     CcReportOn;

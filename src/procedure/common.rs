@@ -15,6 +15,7 @@ use crate::sensor::{BeamState, EdgeEvent, LaserReading};
 use crate::solve::edge::{detect_edge, EdgeConfig, EdgeResult};
 use crate::solve::ushape::{self, LoopEdge, LoopResult, UshapeError};
 use crate::time::{from_ms, to_ms, Nanos};
+use serde::{Deserialize, Serialize};
 use serde_json::{json, Value};
 use std::collections::BTreeMap;
 
@@ -285,6 +286,8 @@ pub struct LoopFix {
     /// The residual delay between the edge stamps and the poses that the loop's chords
     /// show (reported, not removed; see [`solve_loop`]), or why they show none.
     pub residual_delay: Result<ChordDelay, String>,
+    /// The residual delay the edges were placed under, ns (see [`LoopRecord::solve`]).
+    pub applied_delay_ns: Nanos,
 }
 
 impl LoopFix {
@@ -303,20 +306,47 @@ fn loop_error(e: UshapeError) -> ErrorReply {
     }
 }
 
-/// Solves one loop (4.4.1.2) with [`ushape::solve_loop`]: each beam's two crossing
-/// midpoints give its line; the lines' closest approach is the flange position with the
-/// axis through the beams' crossing. The hysteresis makes each midpoint lag by half its
-/// width along the motion across the beam; that lag is removed (the two passes of a beam
-/// are opposite, so this changes the beam directions, not the crossing).
-///
-/// The loop also measures the residual delay between the edge stamps and the pose
-/// stream ([`estimate_delay_from_chords`]: from block to clear the rod crosses its own
-/// diameter, so a chord that grows with the speed change across it measures the delay).
-/// It is reported in [`LoopFix::residual_delay`], not removed: a delay moves the crossing
-/// only where the loop accelerates or brakes (≈ 0.06 mm per ms at 300 mm/s), and with
-/// the controller's 1 ms stamps and ±0.5 ms interrupt jitter the chords of one loop carry
-/// ±0.05 mm of timing noise at 300 mm/s, which a fitted delay would only pass on.
+/// Solves one loop (4.4.1.2) as the stamps place it: [`record_loop`] then
+/// [`LoopRecord::solve`] with no residual delay.
 pub fn solve_loop(ctx: &Ctx) -> Result<LoopFix, ErrorReply> {
+    record_loop(ctx)?.solve(0)
+}
+
+/// Largest residual delay a recorded loop can be solved under, ns (±10 ms: far beyond
+/// a healthy timing chain, whose residual is a few ms).
+pub const MAX_RESIDUAL_DELAY_NS: Nanos = 10 * crate::time::MS;
+/// Spacing of the delays each edge's flange position is kept at, ns.
+const DELAY_STEP_NS: Nanos = crate::time::MS / 2;
+/// Delays kept per edge: −10 ms … +10 ms.
+const DELAY_STEPS: usize = (2 * MAX_RESIDUAL_DELAY_NS / DELAY_STEP_NS) as usize + 1;
+
+/// One loop edge with the flange positions around its stamp, so that the loop can be
+/// solved again under any residual delay up to [`MAX_RESIDUAL_DELAY_NS`].
+#[derive(Debug, Clone, PartialEq)]
+struct RecordedEdge {
+    /// Beam index (0 or 1).
+    beam: u8,
+    blocked: bool,
+    /// The edge's sequence number, for messages.
+    seq: u64,
+    rot: Rot,
+    /// Flange position at the stamp less the latency less `−10 ms + k·0.5 ms` (`None`
+    /// where the pose stream has no pose).
+    flange: Vec<Option<Vec3>>,
+    /// Flange velocity at the stamp less the latency (for the chords).
+    velocity: Result<Vec3, String>,
+}
+
+/// A loop's eight edges on the pose stream, kept for solving under a residual delay:
+/// the delay a later pair of opposite loops measures is applied to the loops before it.
+#[derive(Debug, Clone, PartialEq)]
+pub struct LoopRecord {
+    edges: Vec<RecordedEdge>,
+    hysteresis_mm: f64,
+}
+
+/// Records the loop in `ctx` (its eight edges and the pose stream around each).
+pub fn record_loop(ctx: &Ctx) -> Result<LoopRecord, ErrorReply> {
     if ctx.edges_lost {
         return Err(sensor("lost edge events in the loop; redo it"));
     }
@@ -326,55 +356,243 @@ pub fn solve_loop(ctx: &Ctx) -> Result<LoopFix, ErrorReply> {
             ctx.edges.len()
         )));
     }
-    let sightings = loop_sightings(ctx)?;
-    let raw = ushape::solve_loop(&sightings.edges).map_err(loop_error)?;
-    let residual_delay = loop_delay(&sightings, &raw.beam_dirs);
-    match &residual_delay {
-        Ok(d) => tracing::info!(
-            delay_ms = to_ms(d.delay_ns),
-            sigma_ms = d.sigma_ns / 1e6,
-            width_mm = d.width_mm,
-            chord_rms_mm = d.rms_residual_mm,
-            "loop: residual delay from the chords (reported, not removed)"
-        ),
-        Err(why) => tracing::info!(reason = %why, "loop: no residual delay from the chords"),
+    let latency = from_ms(ctx.config.edge_extra_latency_ms);
+    let mut edges = Vec::with_capacity(ctx.edges.len());
+    for e in ctx.edges {
+        let beam = match e.beam {
+            1 => 0,
+            2 => 1,
+            b => return Err(sensor(format!("edge {} from unknown beam {b}", e.seq))),
+        };
+        let at = e.stamp - latency;
+        let rot = pose_at_edge(ctx, e)?.rot;
+        let flange = (0..DELAY_STEPS)
+            .map(|k| {
+                let delay = -MAX_RESIDUAL_DELAY_NS + k as Nanos * DELAY_STEP_NS;
+                ctx.track.pose_at(at - delay).ok().map(|p| p.trans)
+            })
+            .collect();
+        edges.push(RecordedEdge {
+            beam,
+            blocked: e.state == BeamState::Blocked,
+            seq: e.seq,
+            rot,
+            flange,
+            velocity: ctx.track.velocity_at(at).map_err(|e| e.to_string()),
+        });
     }
-    let edges = &sightings.edges;
-    let passes = pass_edges(edges);
-    let half = ctx.config.hysteresis_mm / 2.0;
-    let mut midpoints = raw.midpoints;
-    for (beam, per_beam) in passes.iter().enumerate() {
-        let dir = raw.beam_dirs[beam];
-        for (pass, (b, c)) in per_beam.iter().enumerate() {
-            let motion = edges[*c].flange - edges[*b].flange;
-            let across = motion - dir * motion.dot(&dir);
-            if across.norm() > 1e-6 {
-                midpoints[beam][pass] -= across.normalize() * half;
+    Ok(LoopRecord {
+        edges,
+        hysteresis_mm: ctx.config.hysteresis_mm,
+    })
+}
+
+impl RecordedEdge {
+    /// The flange position if the edge was true `delay` before its stamp (less the
+    /// latency): linear between the kept positions (0.5 ms apart, < 1 µm off at the
+    /// loops' accelerations).
+    fn flange_at(&self, delay: Nanos) -> Result<Vec3, ErrorReply> {
+        let off = delay + MAX_RESIDUAL_DELAY_NS;
+        if !(0..=2 * MAX_RESIDUAL_DELAY_NS).contains(&off) {
+            return Err(refused(format!(
+                "a residual delay of {:.2} ms is beyond ±{} ms",
+                to_ms(delay),
+                to_ms(MAX_RESIDUAL_DELAY_NS)
+            )));
+        }
+        let k = (off / DELAY_STEP_NS) as usize;
+        let u = (off - k as Nanos * DELAY_STEP_NS) as f64 / DELAY_STEP_NS as f64;
+        let get = |i: usize| self.flange.get(i).copied().flatten();
+        let missing = || {
+            sensor(format!(
+                "edge {}: no pose {:.2} ms before its stamp",
+                self.seq,
+                to_ms(delay)
+            ))
+        };
+        let a = get(k).ok_or_else(missing)?;
+        if u == 0.0 {
+            return Ok(a);
+        }
+        let b = get(k + 1).ok_or_else(missing)?;
+        Ok(a + (b - a) * u)
+    }
+}
+
+impl LoopRecord {
+    /// Solves the loop (4.4.1.2) with [`ushape::solve_loop`], each edge placed `delay`
+    /// (ns, positive: the stamps are late) before its stamp less the configured latency:
+    /// each beam's two crossing midpoints give its line; the lines' closest approach is
+    /// the flange position with the axis through the beams' crossing. The hysteresis
+    /// makes each midpoint lag by half its width along the motion across the beam; that
+    /// lag is removed (the two passes of a beam are opposite, so this changes the beam
+    /// directions, not the crossing).
+    ///
+    /// The loop's chords also show the delay left after `delay`
+    /// ([`estimate_delay_from_chords`]: from block to clear the rod crosses its own
+    /// diameter, so a chord that grows with the speed change across it measures it).
+    /// That is reported in [`LoopFix::residual_delay`], not removed: with the
+    /// controller's 1 ms stamps and ±0.5 ms interrupt jitter the four chords of one loop
+    /// carry ±0.05 mm of timing noise at 300 mm/s. The delay that is removed comes from
+    /// two loops run in opposite directions ([`delay_from_opposite_loops`]).
+    pub fn solve(&self, delay: Nanos) -> Result<LoopFix, ErrorReply> {
+        let sightings = self.sightings(delay)?;
+        let raw = ushape::solve_loop(&sightings.edges).map_err(loop_error)?;
+        let residual_delay = loop_delay(&sightings, &raw.beam_dirs);
+        match &residual_delay {
+            Ok(d) => tracing::debug!(
+                delay_ms = to_ms(d.delay_ns),
+                sigma_ms = d.sigma_ns / 1e6,
+                width_mm = d.width_mm,
+                chord_rms_mm = d.rms_residual_mm,
+                "loop: residual delay from the chords (reported, not removed)"
+            ),
+            Err(why) => tracing::debug!(reason = %why, "loop: no residual delay from the chords"),
+        }
+        let edges = &sightings.edges;
+        let passes = pass_edges(edges);
+        let half = self.hysteresis_mm / 2.0;
+        let mut midpoints = raw.midpoints;
+        for (beam, per_beam) in passes.iter().enumerate() {
+            let dir = raw.beam_dirs[beam];
+            for (pass, (b, c)) in per_beam.iter().enumerate() {
+                let motion = edges[*c].flange - edges[*b].flange;
+                let across = motion - dir * motion.dot(&dir);
+                if across.norm() > 1e-6 {
+                    midpoints[beam][pass] -= across.normalize() * half;
+                }
             }
         }
-    }
-    let mut result = ushape::beams_from_midpoints(&midpoints).map_err(loop_error)?;
-    result.chords_mm = raw.chords_mm;
-    let mut ordered: Vec<(usize, u8, Vec3)> = Vec::with_capacity(4);
-    for (beam, per_beam) in passes.iter().enumerate() {
-        for (pass, (b, _)) in per_beam.iter().enumerate() {
-            ordered.push((*b, beam as u8 + 1, midpoints[beam][pass]));
+        let mut result = ushape::beams_from_midpoints(&midpoints).map_err(loop_error)?;
+        result.chords_mm = raw.chords_mm;
+        let mut ordered: Vec<(usize, u8, Vec3)> = Vec::with_capacity(4);
+        for (beam, per_beam) in passes.iter().enumerate() {
+            for (pass, (b, _)) in per_beam.iter().enumerate() {
+                ordered.push((*b, beam as u8 + 1, midpoints[beam][pass]));
+            }
         }
+        ordered.sort_by_key(|(i, _, _)| *i);
+        let mids = [0, 1, 2, 3].map(|k| ordered.get(k).map_or((0, Vec3::zeros()), |o| (o.1, o.2)));
+        let Some(rot) = sightings.rots.first().copied() else {
+            return Err(not_enough("loop: no edges"));
+        };
+        let normal = result.beam_dirs[0].cross(&result.beam_dirs[1]);
+        let plane_normal = finite_or(&normal.normalize(), "beam-plane normal")?;
+        Ok(LoopFix {
+            result,
+            mids,
+            rot,
+            plane_normal,
+            residual_delay,
+            applied_delay_ns: delay,
+        })
     }
-    ordered.sort_by_key(|(i, _, _)| *i);
-    let mids = [0, 1, 2, 3].map(|k| ordered.get(k).map_or((0, Vec3::zeros()), |o| (o.1, o.2)));
-    let Some(rot) = sightings.rots.first().copied() else {
-        return Err(not_enough("loop: no edges"));
+
+    /// The loop's edges placed on the pose stream under `delay`.
+    fn sightings(&self, delay: Nanos) -> Result<Sightings, ErrorReply> {
+        let mut out = Sightings {
+            edges: Vec::with_capacity(self.edges.len()),
+            rots: Vec::with_capacity(self.edges.len()),
+            velocities: Vec::with_capacity(self.edges.len()),
+        };
+        for e in &self.edges {
+            out.edges.push(LoopEdge {
+                beam: e.beam,
+                blocked: e.blocked,
+                flange: e.flange_at(delay)?,
+            });
+            out.rots.push(e.rot);
+            out.velocities.push(e.velocity.clone());
+        }
+        Ok(out)
+    }
+}
+
+/// The residual delay two loops run in opposite directions about the same crossing, in
+/// the same orientation, agree at.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct PairDelay {
+    /// The delay applied to the run's edges, ns (positive: the edge stamps are late
+    /// relative to the poses; 0 when the pair cannot see one).
+    pub delay_ns: Nanos,
+    /// Its one-sigma uncertainty, ns (from the disagreement left, over the sensitivity;
+    /// infinite when the pair cannot see a delay).
+    pub sigma_ns: f64,
+    /// How far apart the two loops' crossings are with no delay removed, mm.
+    pub disagreement_before_mm: f64,
+    /// How far apart they are with `delay_ns` removed, mm: what no delay explains.
+    pub disagreement_mm: f64,
+    /// How fast their difference changes with the assumed delay, mm per ms.
+    pub sensitivity_mm_per_ms: f64,
+}
+
+/// The pair's crossings may disagree by this much once the delay is removed, mm (each
+/// loop's own scatter is ≤ 0.05 mm at 500 mm/s).
+pub const MAX_PAIR_DISAGREEMENT_MM: f64 = 0.15;
+/// Below this sensitivity (mm per ms) the pair cannot see a delay, and one would not
+/// move anything: slow loops (50 mm/s) barely accelerate inside the beams.
+pub const MIN_DELAY_SENSITIVITY_MM_PER_MS: f64 = 0.002;
+
+/// The residual constant delay of the edge stamps from two loops in opposite directions
+/// about the same crossing, in the same orientation (`a`, `b`): a delay shifts each
+/// loop's crossing where it accelerates and brakes, opposite ways for opposite
+/// directions, so the delay is where the two crossings agree (Gauss–Newton on their
+/// difference as a function of the assumed delay). `ERR 432` when they disagree by more
+/// than [`MAX_PAIR_DISAGREEMENT_MM`] under the best delay (not a timing effect: redo
+/// the loops).
+pub fn delay_from_opposite_loops(a: &LoopRecord, b: &LoopRecord) -> Result<PairDelay, ErrorReply> {
+    let h = DELAY_STEP_NS;
+    let diff = |d: Nanos| -> Result<Vec3, ErrorReply> {
+        Ok(a.solve(d)?.crossing() - b.solve(d)?.crossing())
     };
-    let normal = result.beam_dirs[0].cross(&result.beam_dirs[1]);
-    let plane_normal = finite_or(&normal.normalize(), "beam-plane normal")?;
-    Ok(LoopFix {
-        result,
-        mids,
-        rot,
-        plane_normal,
-        residual_delay,
-    })
+    let slope = |d: Nanos| -> Result<Vec3, ErrorReply> {
+        let lo = (d - h).max(-MAX_RESIDUAL_DELAY_NS);
+        let hi = (d + h).min(MAX_RESIDUAL_DELAY_NS);
+        Ok((diff(hi)? - diff(lo)?) / to_ms(hi - lo))
+    };
+    let before = diff(0)?;
+    let mut delay: Nanos = 0;
+    let mut j = slope(0)?;
+    if j.norm() < MIN_DELAY_SENSITIVITY_MM_PER_MS {
+        return Ok(PairDelay {
+            delay_ns: 0,
+            sigma_ns: f64::INFINITY,
+            disagreement_before_mm: before.norm(),
+            disagreement_mm: before.norm(),
+            sensitivity_mm_per_ms: j.norm(),
+        });
+    }
+    let mut d = before;
+    for _ in 0..4 {
+        let step_ms = -j.dot(&d) / j.norm_squared();
+        let next = (delay + from_ms(step_ms)).clamp(-MAX_RESIDUAL_DELAY_NS, MAX_RESIDUAL_DELAY_NS);
+        let done = (next - delay).abs() < 1_000;
+        delay = next;
+        d = diff(delay)?;
+        if done {
+            break;
+        }
+        j = slope(delay)?;
+    }
+    let sensitivity = j.norm();
+    // Three components, one fitted: two degrees of freedom for the scatter.
+    let sigma_mm = d.norm() / std::f64::consts::SQRT_2;
+    let out = PairDelay {
+        delay_ns: delay,
+        sigma_ns: sigma_mm / sensitivity * 1e6,
+        disagreement_before_mm: before.norm(),
+        disagreement_mm: d.norm(),
+        sensitivity_mm_per_ms: sensitivity,
+    };
+    if !(out.disagreement_mm <= MAX_PAIR_DISAGREEMENT_MM) || delay.abs() >= MAX_RESIDUAL_DELAY_NS {
+        return Err(not_enough(format!(
+            "the opposite loops' crossings disagree by {:.3} mm under the best residual delay \
+             ({:.2} ms; {MAX_PAIR_DISAGREEMENT_MM} mm allowed): not a timing effect; redo the loops",
+            out.disagreement_mm,
+            to_ms(delay)
+        )));
+    }
+    Ok(out)
 }
 
 /// The loop's edges placed on the pose stream: flange position, orientation and (where
@@ -382,34 +600,7 @@ pub fn solve_loop(ctx: &Ctx) -> Result<LoopFix, ErrorReply> {
 struct Sightings {
     edges: Vec<LoopEdge>,
     rots: Vec<Rot>,
-    velocities: Vec<Result<Vec3, AlignError>>,
-}
-
-/// Places each edge of the window at its stamp less the configured latency.
-fn loop_sightings(ctx: &Ctx) -> Result<Sightings, ErrorReply> {
-    let latency = from_ms(ctx.config.edge_extra_latency_ms);
-    let mut out = Sightings {
-        edges: Vec::with_capacity(ctx.edges.len()),
-        rots: Vec::with_capacity(ctx.edges.len()),
-        velocities: Vec::with_capacity(ctx.edges.len()),
-    };
-    for e in ctx.edges {
-        let beam = match e.beam {
-            1 => 0,
-            2 => 1,
-            b => return Err(sensor(format!("edge {} from unknown beam {b}", e.seq))),
-        };
-        let pose = pose_at_edge(ctx, e)?;
-        out.edges.push(LoopEdge {
-            beam,
-            blocked: e.state == BeamState::Blocked,
-            flange: pose.trans,
-        });
-        out.rots.push(pose.rot);
-        out.velocities
-            .push(ctx.track.velocity_at(e.stamp - latency));
-    }
-    Ok(out)
+    velocities: Vec<Result<Vec3, String>>,
 }
 
 /// The residual delay the loop's four chords show (`beam_dirs` from the solve), or why
@@ -475,6 +666,17 @@ pub fn orientation_putting(rot: &Rot, dir_e: &Vec3, target_b: &Vec3) -> Result<R
 }
 /// The flange pose when the last beam cleared in the step (a lift until clear).
 pub fn last_clear(ctx: &Ctx, beams: &[u8]) -> Result<(Pose, Nanos), ErrorReply> {
+    last_clear_delayed(ctx, beams, 0)
+}
+
+/// [`last_clear`] with the edges `delay` (ns, positive: stamps late) earlier than their
+/// stamps say: the residual delay a pair of opposite loops measured. The stamp returned
+/// is the edge's, less the delay.
+pub fn last_clear_delayed(
+    ctx: &Ctx,
+    beams: &[u8],
+    delay: Nanos,
+) -> Result<(Pose, Nanos), ErrorReply> {
     if ctx.edges_lost {
         return Err(sensor("lost edge events in the step; redo it"));
     }
@@ -499,7 +701,11 @@ pub fn last_clear(ctx: &Ctx, beams: &[u8]) -> Result<(Pose, Nanos), ErrorReply> 
     let Some(e) = last else {
         return Err(not_enough("no beam named"));
     };
-    Ok((pose_at_edge(ctx, e)?, e.stamp))
+    let moved = EdgeEvent {
+        stamp: e.stamp - delay,
+        ..*e
+    };
+    Ok((pose_at_edge(ctx, &moved)?, moved.stamp))
 }
 
 /// JSON of a point.
@@ -539,6 +745,11 @@ mod tests {
     /// pose stream is exact (50 Hz, no stamp truncation); the edge stamps are `delay_s`
     /// late.
     fn loop_window(delay_s: f64) -> (Aligner, Vec<EdgeEvent>, Vec3) {
+        loop_window_turning(delay_s, 1.0)
+    }
+
+    /// [`loop_window`] counter-clockwise (`turn` 1) or clockwise (`turn` −1).
+    fn loop_window_turning(delay_s: f64, turn: f64) -> (Aligner, Vec<EdgeEvent>, Vec3) {
         let centre = Vec3::new(600.0, 0.0, 400.0);
         let cross = centre + Vec3::new(0.3, -0.2, 0.0);
         let (v, acc, radius, rod, hyst) = (300.0, 2000.0, 15.0, 4.0, 0.05);
@@ -558,7 +769,7 @@ mod tests {
             }
         };
         let at = |t: f64| {
-            let phi = travel(t) / radius;
+            let phi = turn * travel(t) / radius;
             centre + Vec3::new(radius * phi.cos(), radius * phi.sin(), 0.0)
         };
         let rot = crate::geometry::rot_from_euler_zyx_deg(0.0, 180.0, 0.0);
@@ -610,6 +821,75 @@ mod tests {
             }
         }
         (track, edges, cross)
+    }
+
+    fn record_window(delay_s: f64, turn: f64) -> (LoopRecord, Vec3) {
+        let (track, edges, cross) = loop_window_turning(delay_s, turn);
+        let config = ProcedureConfig::default();
+        let ctx = Ctx {
+            now: from_ms(3000.0),
+            since: 0,
+            track: &track,
+            laser: &[],
+            edges: &edges,
+            edges_lost: false,
+            config: &config,
+        };
+        (record_loop(&ctx).unwrap(), cross)
+    }
+
+    #[test]
+    fn opposite_loops_measure_the_delay_and_removing_it_finds_the_crossing() {
+        let (ccw, cross) = record_window(-0.0015, 1.0);
+        let (cw, _) = record_window(-0.0015, -1.0);
+        let d = delay_from_opposite_loops(&ccw, &cw).unwrap();
+        // Exact poses: 0.05 ms covers the interpolation's ripple.
+        assert!((to_ms(d.delay_ns) + 1.5).abs() < 0.05, "{d:?}");
+        assert!(d.disagreement_before_mm > 0.05, "{d:?}");
+        assert!(d.disagreement_mm < 0.005, "{d:?}");
+        for rec in [&ccw, &cw] {
+            let err = rec.solve(d.delay_ns).unwrap().crossing() - cross;
+            assert!(Vec3::new(err.x, err.y, 0.0).norm() < 0.005, "{err:?}");
+        }
+    }
+
+    #[test]
+    fn loops_in_the_same_direction_see_no_delay() {
+        let (a, _) = record_window(-0.0015, 1.0);
+        let (b, _) = record_window(-0.0015, 1.0);
+        let d = delay_from_opposite_loops(&a, &b).unwrap();
+        assert_eq!(d.delay_ns, 0, "{d:?}");
+        assert!(d.sigma_ns.is_infinite(), "{d:?}");
+    }
+
+    #[test]
+    fn opposite_loops_about_different_crossings_are_refused() {
+        let (a, _) = record_window(0.0, 1.0);
+        let (track, mut edges, _) = loop_window_turning(0.0, -1.0);
+        // The same loop seen 40 ms later: the edges sit 12 mm further round the loop.
+        for e in &mut edges {
+            e.stamp += from_ms(40.0);
+        }
+        let config = ProcedureConfig::default();
+        let ctx = Ctx {
+            now: from_ms(3000.0),
+            since: 0,
+            track: &track,
+            laser: &[],
+            edges: &edges,
+            edges_lost: false,
+            config: &config,
+        };
+        let b = record_loop(&ctx).unwrap();
+        let e = delay_from_opposite_loops(&a, &b).unwrap_err();
+        assert_eq!(e.code, 432, "{e:?}");
+    }
+
+    #[test]
+    fn a_recorded_loop_refuses_a_delay_beyond_its_window() {
+        let (a, _) = record_window(0.0, 1.0);
+        assert!(a.solve(MAX_RESIDUAL_DELAY_NS + 1).is_err());
+        assert!(a.solve(-MAX_RESIDUAL_DELAY_NS).is_ok());
     }
 
     fn solve_window(delay_s: f64) -> (LoopFix, Vec3) {

@@ -16,7 +16,8 @@
 //! Pure state machine: the data arrive in each call's [`Ctx`].
 
 use super::common::{
-    jv, last_clear, not_enough, out_of_order, refused, solve_loop, Ctx, LoopFix, Outcome, Procedure,
+    delay_from_opposite_loops, jv, last_clear_delayed, not_enough, out_of_order, record_loop,
+    refused, Ctx, LoopFix, LoopRecord, Outcome, PairDelay, Procedure,
 };
 use super::config::ProcedureConfig;
 use crate::geometry::{rot_with_z_along, Pose, Vec3};
@@ -36,7 +37,46 @@ pub const MIN_TIPS: usize = 4;
 
 #[derive(Debug, Clone)]
 struct LoopRec {
+    record: LoopRecord,
     fix: LoopFix,
+}
+
+/// Loops 1 and 2 (same orientation, opposite directions) must share their orientation
+/// within this to measure the residual delay, degrees.
+const PAIR_ROT_TOL_DEG: f64 = 0.05;
+
+/// The residual delay of the edge stamps, from loops 1 and 2, or why there is none.
+#[derive(Debug, Clone, PartialEq)]
+enum Delay {
+    /// Loop 2 not done yet.
+    Pending,
+    /// Measured (and applied to every loop and tip).
+    Measured(PairDelay),
+    /// Not measurable; no delay applied.
+    Unmeasured(String),
+}
+
+impl Delay {
+    fn applied_ns(&self) -> crate::time::Nanos {
+        match self {
+            Delay::Measured(d) => d.delay_ns,
+            _ => 0,
+        }
+    }
+
+    fn json(&self) -> Value {
+        match self {
+            Delay::Pending => json!(null),
+            Delay::Measured(d) => json!({
+                "delay_ms": crate::time::to_ms(d.delay_ns),
+                "sigma_ms": d.sigma_ns / 1e6,
+                "disagreement_before_mm": d.disagreement_before_mm,
+                "disagreement_mm": d.disagreement_mm,
+                "sensitivity_mm_per_ms": d.sensitivity_mm_per_ms,
+            }),
+            Delay::Unmeasured(why) => json!({ "delay_ms": 0.0, "unmeasured": why }),
+        }
+    }
 }
 
 #[derive(Debug, Clone, Copy)]
@@ -81,6 +121,7 @@ pub struct UshapeToolRun {
     loops: Vec<LoopRec>,
     axis: Option<Axis>,
     tips: Vec<TipRec>,
+    delay: Delay,
 }
 
 impl Default for UshapeToolRun {
@@ -98,11 +139,13 @@ impl UshapeToolRun {
             loops: vec![],
             axis: None,
             tips: vec![],
+            delay: Delay::Pending,
         }
     }
 
     fn end_loop(&mut self, ctx: &Ctx) -> Result<String, ErrorReply> {
-        let fix = solve_loop(ctx)?;
+        let record = record_loop(ctx)?;
+        let fix = record.solve(self.delay.applied_ns())?;
         tracing::info!(
             step = "loop",
             n = self.loops.len() + 1,
@@ -110,10 +153,16 @@ impl UshapeToolRun {
             beam_angle_deg = fix.result.beam_angle_deg,
             skew_mm = fix.result.offset_mm,
             chords_mm = ?fix.result.chords_mm,
+            delay_ms = crate::time::to_ms(fix.applied_delay_ns),
             "loop solved"
         );
-        let at = fix.crossing();
-        self.loops.push(LoopRec { fix });
+        self.loops.push(LoopRec { record, fix });
+        if self.loops.len() == 2 {
+            if let Err(e) = self.measure_delay() {
+                self.loops.pop();
+                return Err(e);
+            }
+        }
         if self.loops.len() == AXIS_LOOPS {
             match self.axis_from_loops() {
                 Ok(a) => self.axis = Some(a),
@@ -123,14 +172,61 @@ impl UshapeToolRun {
                 }
             }
         }
+        let at = match self.loops.as_slice() {
+            [_, _] => self.low_crossing(),
+            [.., last] => last.fix.crossing(),
+            [] => return Err(not_enough("no loop")),
+        };
         Ok(format_pos(&at))
+    }
+
+    /// The flange position with the axis through the crossing from loops 1 and 2: their
+    /// mean once the residual delay is measured (opposite loops: what the delay's
+    /// uncertainty leaves moves them opposite ways), else loop 2's.
+    fn low_crossing(&self) -> Vec3 {
+        match (self.loops.as_slice(), &self.delay) {
+            ([a, b, ..], Delay::Measured(_)) => (a.fix.crossing() + b.fix.crossing()) / 2.0,
+            ([_, b, ..], _) => b.fix.crossing(),
+            ([a], _) => a.fix.crossing(),
+            ([], _) => Vec3::zeros(),
+        }
+    }
+
+    /// Loops 1 and 2 ran in opposite directions about the same crossing: the residual
+    /// delay is where their crossings agree. Applied to both (re-solved) and every later
+    /// edge of the run.
+    fn measure_delay(&mut self) -> Result<(), ErrorReply> {
+        let [a, b] = self.loops.as_slice() else {
+            return Err(not_enough("loops 1 and 2 measure the delay"));
+        };
+        let tilt = crate::geometry::angle_between_deg(&a.fix.rot, &b.fix.rot);
+        if tilt > PAIR_ROT_TOL_DEG {
+            let why = format!("loops 1 and 2 differ in orientation by {tilt:.3} deg");
+            tracing::warn!(reason = %why, "no residual delay measured");
+            self.delay = Delay::Unmeasured(why);
+            return Ok(());
+        }
+        let d = delay_from_opposite_loops(&a.record, &b.record)?;
+        tracing::info!(
+            delay_ms = crate::time::to_ms(d.delay_ns),
+            sigma_ms = d.sigma_ns / 1e6,
+            disagreement_before_mm = d.disagreement_before_mm,
+            disagreement_mm = d.disagreement_mm,
+            "residual delay from the opposite loops 1 and 2 (applied)"
+        );
+        for l in &mut self.loops {
+            l.fix = l.record.solve(d.delay_ns)?;
+        }
+        self.delay = Delay::Measured(d);
+        Ok(())
     }
 
     fn axis_from_loops(&self) -> Result<Axis, ErrorReply> {
         let [first, .., second, third] = self.loops.as_slice() else {
             return Err(not_enough("three loops needed for the axis"));
         };
-        let (f2, f3) = (second.fix.crossing(), third.fix.crossing());
+        let _ = second;
+        let (f2, f3) = (self.low_crossing(), third.fix.crossing());
         let lift = f3 - f2;
         if lift.norm() < 5.0 {
             return Err(refused(format!(
@@ -156,7 +252,7 @@ impl UshapeToolRun {
         let (Some(axis), Some(radius)) = (self.axis, self.radius_mm) else {
             return Err(out_of_order("TIP before the axis (3 loops) and NOM RADIUS"));
         };
-        let (raw, _) = last_clear(ctx, &[1, 2])?;
+        let (raw, _) = last_clear_delayed(ctx, &[1, 2], self.delay.applied_ns())?;
         let axis_b = raw.rot * axis.in_e;
         let cos_tilt = (-axis_b).dot(&axis.plane_up_b).clamp(-1.0, 1.0);
         if cos_tilt < 0.5 {
@@ -260,6 +356,7 @@ impl UshapeToolRun {
                 },
                 "axis_e": jv(&axis.in_e),
                 "beam_plane_up_b": jv(&axis.plane_up_b),
+                "residual_delay": self.delay.json(),
             }),
         })
     }
@@ -364,6 +461,7 @@ impl Procedure for UshapeToolRun {
     fn diagnostics(&self) -> Value {
         json!({
             "radius_mm": self.radius_mm,
+            "residual_delay": self.delay.json(),
             "loops": self.loops.iter().map(|l| json!({
                 "crossing_flange": jv(&l.fix.crossing()),
                 "skew_mm": l.fix.result.offset_mm,

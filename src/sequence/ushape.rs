@@ -54,10 +54,42 @@ fn loop_geom(n: &SequenceNominal, object_radius: f64) -> Result<LoopGeom, Sequen
     })
 }
 
+/// Which way a loop runs about the beams' plane normal.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Turn {
+    Counter,
+    Clockwise,
+}
+
+impl Turn {
+    /// The circle's normal: a loop runs counter-clockwise about its normal.
+    fn normal(self, g: &LoopGeom) -> [f64; 3] {
+        match self {
+            Turn::Counter => arr(&g.normal),
+            Turn::Clockwise => arr(&-g.normal),
+        }
+    }
+
+    fn name(self) -> &'static str {
+        match self {
+            Turn::Counter => "counter-clockwise",
+            Turn::Clockwise => "clockwise",
+        }
+    }
+}
+
 /// One loop around `centre`: approach from above the start point, descend, report on,
 /// `BEGIN LOOP k`, circle, `END LOOP` → `var`, report off, retreat up.
-fn beam_loop(seq: &mut Sequence, centre: &str, k: usize, var: &str, g: &LoopGeom, approach: f64) {
-    beam_loop_offset(seq, centre, Vec3::zeros(), k, var, g, approach);
+fn beam_loop(
+    seq: &mut Sequence,
+    centre: &str,
+    k: usize,
+    var: &str,
+    g: &LoopGeom,
+    approach: f64,
+    turn: Turn,
+) {
+    beam_loop_offset(seq, centre, Vec3::zeros(), (k, turn), var, g, approach);
 }
 
 /// [`beam_loop`] around the target `centre` displaced by `shift` (B).
@@ -65,7 +97,7 @@ fn beam_loop_offset(
     seq: &mut Sequence,
     centre: &str,
     shift: Vec3,
-    k: usize,
+    (k, turn): (usize, Turn),
     var: &str,
     g: &LoopGeom,
     approach: f64,
@@ -73,8 +105,9 @@ fn beam_loop_offset(
     let start = arr(&(shift + g.start));
     let above = arr(&(shift + g.start + g.normal * g.clearance));
     seq.say(format!(
-        "loop {k}: around the crossing, radius {} mm",
-        g.radius
+        "loop {k}: around the crossing, radius {} mm, {}",
+        g.radius,
+        turn.name()
     ));
     seq.move_l(Place::offs(centre, above), approach);
     seq.move_l(Place::offs(centre, start), approach);
@@ -83,7 +116,7 @@ fn beam_loop_offset(
     seq.push(Instr::Circle {
         centre: Place::offs(centre, arr(&shift)),
         start: arr(&g.start),
-        normal: arr(&g.normal),
+        normal: turn.normal(g),
         speed_mm_s: g.speed,
     });
     seq.push(Instr::PoseNow);
@@ -131,9 +164,11 @@ pub(super) fn ushape_tool(n: &SequenceNominal) -> Result<Sequence, SequenceError
 
     let c1 = flange_with_axis_point_at(&crossing, &tip, &dir, h0, &home);
     let l1 = seq.constant("pL1", arr(&c1), quat(&home));
-    beam_loop(&mut seq, &l1, 1, "posL1", &g, approach);
+    // Loops 1 and 2 run opposite ways about the same crossing: cellcal measures the
+    // residual delay of the edge stamps where their crossings agree.
+    beam_loop(&mut seq, &l1, 1, "posL1", &g, approach, Turn::Counter);
     let l2 = set_from_pos(&mut seq, "pL2", "posL1", RotSrc::Target(l1.clone()));
-    beam_loop(&mut seq, &l2, 2, "posL2", &g, approach);
+    beam_loop(&mut seq, &l2, 2, "posL2", &g, approach, Turn::Clockwise);
     let l2r = set_from_pos(&mut seq, "pL2r", "posL2", RotSrc::Target(l1.clone()));
     // Loop 3: lifted along the plane normal.
     seq.say(format!("loop 3: lifted {lift} mm"));
@@ -188,7 +223,15 @@ pub(super) fn ushape_tool(n: &SequenceNominal) -> Result<Sequence, SequenceError
             RotSrc::Target(ok.clone()),
         );
         let aimed = format!("posT{}", k + 1);
-        beam_loop_offset(&mut seq, &aim, aim_shift, k + 4, &aimed, &g, approach);
+        beam_loop_offset(
+            &mut seq,
+            &aim,
+            aim_shift,
+            (k + 4, Turn::Counter),
+            &aimed,
+            &g,
+            approach,
+        );
         let t = set_from_pos(
             &mut seq,
             &format!("pTip{}", k + 1),
@@ -254,7 +297,7 @@ pub(super) fn ushape_object(n: &SequenceNominal) -> Result<Sequence, SequenceErr
     seq.request("NOM MOUNT flange");
     let c1 = flange_with_axis_point_at(&crossing, &tip, &dir, h0, &home);
     let l1 = seq.constant("pL1", arr(&c1), quat(&home));
-    beam_loop(&mut seq, &l1, 1, "posL1", &g, approach);
+    beam_loop(&mut seq, &l1, 1, "posL1", &g, approach, Turn::Counter);
     let l1r = set_from_pos(&mut seq, "pL1r", "posL1", RotSrc::Target(l1.clone()));
     let lifted = seq.variable("pL2");
     seq.push(Instr::Set {
@@ -282,7 +325,7 @@ pub(super) fn ushape_object(n: &SequenceNominal) -> Result<Sequence, SequenceErr
     seq.move_l(Place::offs(&l1r, above), approach);
     seq.request_orient("GET axis_rot", "oAxis");
     let l3 = set_from_pos(&mut seq, "pL3", "posL1", RotSrc::Orient("oAxis".into()));
-    beam_loop(&mut seq, &l3, 3, "posL3", &g, approach);
+    beam_loop(&mut seq, &l3, 3, "posL3", &g, approach, Turn::Counter);
     let t = set_from_pos(&mut seq, "pTip1", "posL3", RotSrc::Orient("oAxis".into()));
     seq.say("tip: lifting along the axis until both beams clear");
     let end = arr(&(g.normal * (h0 + 4.0)));
