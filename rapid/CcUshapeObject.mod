@@ -53,13 +53,13 @@ MODULE CcUshapeObject
     pL3 := CRobT(\Tool:=tool0 \WObj:=wobj0);
     pL3.rot := oAxis;
     pL3.trans := posL1;
-    TPWrite "loop 3: around the crossing, radius 15 mm, counter-clockwise";
+    TPWrite "loop 3: around the crossing, radius 15 mm, clockwise";
     MoveL Offs(pL3,15,0,25), vCc500, fine, tool0 \WObj:=wobj0;
     MoveL Offs(pL3,15,0,0), vCc500, fine, tool0 \WObj:=wobj0;
     CcReportOn;
     CcRequest "BEGIN LOOP 3", "OK";
-    MoveC Offs(pL3,0,15,0), Offs(pL3,-15,0,0), vCc400, z1, tool0 \WObj:=wobj0;
-    MoveC Offs(pL3,0,-15,0), Offs(pL3,15,0,0), vCc400, fine, tool0 \WObj:=wobj0;
+    MoveC Offs(pL3,0,-15,0), Offs(pL3,-15,0,0), vCc400, z1, tool0 \WObj:=wobj0;
+    MoveC Offs(pL3,0,15,0), Offs(pL3,15,0,0), vCc400, fine, tool0 \WObj:=wobj0;
     CcPoseNow;
     CcRequestPos "END LOOP", posL3;
     CcReportOff;

@@ -26,8 +26,8 @@ fn parse_pos(s: &str) -> Option<Vec3> {
     }
 }
 
-/// The in-plane miss (mm) of the real rod axis from the true crossing for each loop of a
-/// ushape-tool run at `speed`.
+/// The in-plane miss (mm) of the real rod axis from the true crossing for each of the
+/// axis loops 1–3 of a ushape-tool run at `speed` (the aim loops after them are tilted).
 fn loop_misses(seed: u64, speed: f64) -> Vec<f64> {
     let args = SimulateArgs {
         procedure: "ushape-tool".into(),
@@ -47,6 +47,7 @@ fn loop_misses(seed: u64, speed: f64) -> Vec<f64> {
     let rod = truth.rod;
     log.iter()
         .filter_map(|l| l.split_once("END LOOP ->").map(|(_, r)| r))
+        .take(3)
         .map(|reply| {
             let flange = Pose::new(parse_pos(reply).expect("a position"), rot);
             let root = flange.transform_point(&rod.axis_point_e);
@@ -73,7 +74,7 @@ fn loops_at_50_mm_s_find_the_crossing_within_0_03_mm() {
 }
 
 #[test]
-#[ignore = "0.04-0.21 mm at 300-500 mm/s: the controller's 1 ms pose stamps with the 50 Hz interrupt's ±0.5 ms jitter put each pose ±0.3 ms off in time (v·0.3 ms along the path)"]
+#[ignore = "loop 2 (the mean of the opposite loops 1 and 2 under the measured residual delay) 0.007-0.09 mm at 300 mm/s on seeds 1-3: what is left is the 1 ms pose stamps with the interrupt's ±0.5 ms jitter; limit 0.03 mm"]
 fn loops_at_full_speed_find_the_crossing_within_0_03_mm() {
     for seed in [1, 2] {
         for speed in [300.0, 500.0] {

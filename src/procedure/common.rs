@@ -526,9 +526,10 @@ pub struct PairDelay {
     pub sensitivity_mm_per_ms: f64,
 }
 
-/// The pair's crossings may disagree by this much once the delay is removed, mm (each
-/// loop's own scatter is ≤ 0.05 mm at 500 mm/s).
-pub const MAX_PAIR_DISAGREEMENT_MM: f64 = 0.15;
+/// The pair's crossings may disagree by this much once the delay is removed, mm: the
+/// loops' own timing noise (1 ms pose stamps, ±0.5 ms interrupt jitter) left 0.014–0.16 mm
+/// in the virtual cell at 300–500 mm/s; more is not a timing effect.
+pub const MAX_PAIR_DISAGREEMENT_MM: f64 = 0.25;
 /// Below this sensitivity (mm per ms) the pair cannot see a delay, and one would not
 /// move anything: slow loops (50 mm/s) barely accelerate inside the beams.
 pub const MIN_DELAY_SENSITIVITY_MM_PER_MS: f64 = 0.002;
@@ -541,16 +542,26 @@ pub const MIN_DELAY_SENSITIVITY_MM_PER_MS: f64 = 0.002;
 /// than [`MAX_PAIR_DISAGREEMENT_MM`] under the best delay (not a timing effect: redo
 /// the loops).
 pub fn delay_from_opposite_loops(a: &LoopRecord, b: &LoopRecord) -> Result<PairDelay, ErrorReply> {
+    fit_delay(|d| Ok(a.solve(d)?.crossing() - b.solve(d)?.crossing()))
+}
+
+/// The residual delay that brings `disagreement(delay)` (mm, a vector that two loops
+/// run in opposite directions make zero at the true delay) closest to zero: Gauss–Newton
+/// from no delay. `ERR 432` when what is left exceeds [`MAX_PAIR_DISAGREEMENT_MM`].
+pub fn fit_delay(
+    disagreement: impl Fn(Nanos) -> Result<Vec3, ErrorReply>,
+) -> Result<PairDelay, ErrorReply> {
     let h = DELAY_STEP_NS;
-    let diff = |d: Nanos| -> Result<Vec3, ErrorReply> {
-        Ok(a.solve(d)?.crossing() - b.solve(d)?.crossing())
-    };
+    let diff = |d: Nanos| disagreement(d);
     let slope = |d: Nanos| -> Result<Vec3, ErrorReply> {
         let lo = (d - h).max(-MAX_RESIDUAL_DELAY_NS);
         let hi = (d + h).min(MAX_RESIDUAL_DELAY_NS);
         Ok((diff(hi)? - diff(lo)?) / to_ms(hi - lo))
     };
     let before = diff(0)?;
+    if !before.iter().all(|c| c.is_finite()) {
+        return Err(refused("the loops' crossings are not finite"));
+    }
     let mut delay: Nanos = 0;
     let mut j = slope(0)?;
     if j.norm() < MIN_DELAY_SENSITIVITY_MM_PER_MS {
@@ -584,7 +595,10 @@ pub fn delay_from_opposite_loops(a: &LoopRecord, b: &LoopRecord) -> Result<PairD
         disagreement_mm: d.norm(),
         sensitivity_mm_per_ms: sensitivity,
     };
-    if !(out.disagreement_mm <= MAX_PAIR_DISAGREEMENT_MM) || delay.abs() >= MAX_RESIDUAL_DELAY_NS {
+    if out.disagreement_mm.is_nan()
+        || out.disagreement_mm > MAX_PAIR_DISAGREEMENT_MM
+        || delay.abs() >= MAX_RESIDUAL_DELAY_NS
+    {
         return Err(not_enough(format!(
             "the opposite loops' crossings disagree by {:.3} mm under the best residual delay \
              ({:.2} ms; {MAX_PAIR_DISAGREEMENT_MM} mm allowed): not a timing effect; redo the loops",

@@ -30,8 +30,8 @@
 //! Pure state machine: the data arrive in each call's [`Ctx`]; no I/O, no clock.
 
 use super::common::{
-    jv, last_clear, not_enough, orientation_putting, out_of_order, refused, solve_loop, Ctx,
-    LoopFix, Outcome, Procedure,
+    fit_delay, jv, last_clear_delayed, not_enough, orientation_putting, out_of_order, record_loop,
+    refused, Ctx, LoopFix, LoopRecord, Outcome, PairDelay, Procedure,
 };
 use super::config::ProcedureConfig;
 use crate::geometry::{angle_between_deg, rot_with_z_along, Pose, Rot, Vec3};
@@ -94,6 +94,12 @@ pub struct UshapeObjectRun {
     crossing_e: (Vec3, f64),
     phase: Phase,
     loops: Vec<LoopFix>,
+    /// The loops' edges, for solving them again under the residual delay.
+    records: Vec<LoopRecord>,
+    /// The residual delay of the edge stamps, from loop 3 run opposite to loops 1 and 2.
+    delay: Option<PairDelay>,
+    /// Loop 3's axis residual before the delay was removed, mm.
+    residual_before_mm: Option<f64>,
     axis: Option<Axis>,
     /// Loop 3's axis point against the axis of loops 1 and 2, mm.
     axis_residual_mm: Option<f64>,
@@ -110,6 +116,9 @@ impl UshapeObjectRun {
             crossing_e,
             phase: Phase::Between,
             loops: Vec::new(),
+            records: Vec::new(),
+            delay: None,
+            residual_before_mm: None,
             axis: None,
             axis_residual_mm: None,
             tip: None,
@@ -117,7 +126,8 @@ impl UshapeObjectRun {
     }
 
     fn end_loop(&mut self, ctx: &Ctx) -> Result<String, ErrorReply> {
-        let fix = solve_loop(ctx)?;
+        let record = record_loop(ctx)?;
+        let fix = record.solve(0)?;
         let n = self.loops.len() + 1;
         tracing::info!(
             step = "loop",
@@ -127,30 +137,64 @@ impl UshapeObjectRun {
             chords_mm = ?fix.result.chords_mm,
             "loop solved"
         );
-        match n {
-            2 => self.axis = Some(self.axis_from(&fix)?),
-            3 => {
-                self.check_axis_orientation(&fix)?;
-                let residual = self.axis_residual(&fix)?;
-                tracing::info!(
-                    step = "loop",
-                    n,
-                    axis_residual_mm = residual,
-                    "loop 3 on the axis"
-                );
-                self.axis_residual_mm = Some(residual);
+        let fix = match n {
+            2 => {
+                let Some(first) = self.loops.first() else {
+                    return Err(not_enough("loop 1 first"));
+                };
+                self.axis = Some(self.axis_from(first, &fix)?);
+                fix
             }
-            _ => {}
-        }
+            3 => self.end_axis_loop(record.clone(), fix)?,
+            _ => fix,
+        };
         let at = fix.crossing();
         self.loops.push(fix);
+        self.records.push(record);
         Ok(format_pos(&at))
     }
 
-    fn axis_from(&self, second: &LoopFix) -> Result<Axis, ErrorReply> {
-        let Some(first) = self.loops.first() else {
-            return Err(not_enough("loop 1 first"));
+    /// Loop 3 runs opposite to loops 1 and 2 with the axis point of loop 1 at the
+    /// crossing: a residual delay of the edge stamps moves its axis point off their axis
+    /// one way and theirs the other, so the delay is where it meets their axis. All three
+    /// are solved again under it; what is left is the axis residual.
+    fn end_axis_loop(&mut self, record: LoopRecord, fix: LoopFix) -> Result<LoopFix, ErrorReply> {
+        self.check_axis_orientation(&fix)?;
+        let [r1, r2] = self.records.as_slice() else {
+            return Err(not_enough("loops 1 and 2 first"));
         };
+        let before = self.axis_residual(&fix)?;
+        let offset = |d| -> Result<Vec3, ErrorReply> {
+            let (f1, f2, f3) = (r1.solve(d)?, r2.solve(d)?, record.solve(d)?);
+            let axis = self.axis_from(&f1, &f2)?;
+            let p = self.axis_point(&f3) - axis.point;
+            Ok(p - axis.dir * p.dot(&axis.dir))
+        };
+        let delay = fit_delay(offset)?;
+        let (f1, f2, f3) = (
+            r1.solve(delay.delay_ns)?,
+            r2.solve(delay.delay_ns)?,
+            record.solve(delay.delay_ns)?,
+        );
+        self.axis = Some(self.axis_from(&f1, &f2)?);
+        self.loops = vec![f1, f2];
+        let residual = self.axis_residual(&f3)?;
+        tracing::info!(
+            step = "loop",
+            n = 3,
+            delay_ms = crate::time::to_ms(delay.delay_ns),
+            sigma_ms = delay.sigma_ns / 1e6,
+            axis_residual_before_mm = before,
+            axis_residual_mm = residual,
+            "loop 3 on the axis; residual delay from the opposite loops (applied)"
+        );
+        self.delay = Some(delay);
+        self.residual_before_mm = Some(before);
+        self.axis_residual_mm = Some(residual);
+        Ok(f3)
+    }
+
+    fn axis_from(&self, first: &LoopFix, second: &LoopFix) -> Result<Axis, ErrorReply> {
         let tilt = angle_between_deg(&first.rot, &second.rot);
         if tilt > SAME_ORIENTATION_DEG {
             return Err(refused(format!(
@@ -184,7 +228,7 @@ impl UshapeObjectRun {
                 )
             }
         };
-        tracing::info!(
+        tracing::debug!(
             step = "axis",
             lift_mm,
             axis = ?dir,
@@ -237,7 +281,8 @@ impl UshapeObjectRun {
         let (Some(axis), Some(third)) = (self.axis, self.loops.get(2)) else {
             return Err(out_of_order("TIP after loop 3"));
         };
-        let (raw, stamp) = last_clear(ctx, &[1, 2])?;
+        let delay = self.delay.map_or(0, |d| d.delay_ns);
+        let (raw, stamp) = last_clear_delayed(ctx, &[1, 2], delay)?;
         let motion = ctx
             .track
             .velocity_at(stamp)
@@ -318,6 +363,8 @@ impl UshapeObjectRun {
                 "lift_mm": axis.lift_mm,
                 "tip": jv(&tip.tip),
                 "axis_residual_mm": residual,
+                "axis_residual_before_delay_mm": self.residual_before_mm,
+                "residual_delay": self.delay_json(),
                 "tip_lateral_mm": tip.lateral_mm,
             }),
         })
@@ -332,6 +379,21 @@ fn mount_word(m: Mount) -> &'static str {
 }
 
 /// Distance of `p` from the line through `a` along the unit `dir`.
+impl UshapeObjectRun {
+    fn delay_json(&self) -> Value {
+        match &self.delay {
+            Some(d) => json!({
+                "delay_ms": crate::time::to_ms(d.delay_ns),
+                "sigma_ms": d.sigma_ns / 1e6,
+                "disagreement_before_mm": d.disagreement_before_mm,
+                "disagreement_mm": d.disagreement_mm,
+                "sensitivity_mm_per_ms": d.sensitivity_mm_per_ms,
+            }),
+            None => json!(null),
+        }
+    }
+}
+
 fn distance_to_line(p: &Vec3, a: &Vec3, dir: &Vec3) -> f64 {
     let d = p - a;
     (d - dir * d.dot(dir)).norm()
@@ -429,6 +491,7 @@ impl Procedure for UshapeObjectRun {
     fn diagnostics(&self) -> Value {
         json!({
             "mount": mount_word(self.mount),
+            "residual_delay": self.delay_json(),
             "crossing_b": jv(&self.crossing_b.0),
             "crossing_e": jv(&self.crossing_e.0),
             "loops": self.loops.iter().map(|l| json!({

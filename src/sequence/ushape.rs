@@ -325,7 +325,9 @@ pub(super) fn ushape_object(n: &SequenceNominal) -> Result<Sequence, SequenceErr
     seq.move_l(Place::offs(&l1r, above), approach);
     seq.request_orient("GET axis_rot", "oAxis");
     let l3 = set_from_pos(&mut seq, "pL3", "posL1", RotSrc::Orient("oAxis".into()));
-    beam_loop(&mut seq, &l3, 3, "posL3", &g, approach, Turn::Counter);
+    // Opposite to loops 1 and 2: cellcal measures the residual delay of the edge stamps
+    // where loop 3's axis point meets their axis.
+    beam_loop(&mut seq, &l3, 3, "posL3", &g, approach, Turn::Clockwise);
     let t = set_from_pos(&mut seq, "pTip1", "posL3", RotSrc::Orient("oAxis".into()));
     seq.say("tip: lifting along the axis until both beams clear");
     let end = arr(&(g.normal * (h0 + 4.0)));
