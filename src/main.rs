@@ -54,6 +54,8 @@ enum EvaluateCommand {
     UshapeTool(evaluate_cell::EvalCellArgs),
     /// The coaxial-object procedure in the virtual cell over seeds and speeds.
     UshapeObject(evaluate_cell::EvalCellArgs),
+    /// Every procedure's repeatability and precision, beside the report's figures.
+    All(evaluate_cell::EvalCellArgs),
 }
 
 #[derive(Debug, Subcommand)]
@@ -92,6 +94,7 @@ fn run_evaluate(command: &EvaluateCommand) -> Result<(), CliError> {
         EvaluateCommand::Blisk(a) => evaluate_cell::run("blisk", a),
         EvaluateCommand::UshapeTool(a) => evaluate_cell::run("ushape-tool", a),
         EvaluateCommand::UshapeObject(a) => evaluate_cell::run("ushape-object", a),
+        EvaluateCommand::All(a) => evaluate_cell::run_all(a),
     }
 }
 

@@ -1,17 +1,65 @@
-//! `cellcal evaluate laser-tool|three-plane|blisk|ushape-tool|ushape-object`: the
-//! virtual-cell studies. Runs `cellcal simulate` for a procedure over seeds and speeds,
-//! with or without latency compensation, and prints each run and the summary (mean and
-//! largest error) per speed.
+//! `cellcal evaluate laser-tool|three-plane|blisk|ushape-tool|ushape-object|all
+//! [--study speed|repeatability|precision] [--trials N] [--seed S] [--json]`: the
+//! virtual-cell studies. `speed` (the default) runs `cellcal simulate` for a procedure
+//! over seeds and speeds, with or without latency compensation, and prints each run and
+//! the summary (mean and largest error) per speed. `repeatability` (5.2.2) keeps the cell
+//! of `--seed` and varies only the noise; `precision` (5.2.3) moves the calibrated object
+//! (or bumps the calibrated tool) before each trial and reads a simulated dial indicator.
+//! `all` runs both for every procedure and prints them beside the report's figures.
+//!
+//! Shell code: the statistics and the indicator's geometry are
+//! [`crate::eval::cell_study`]; this file runs the trials and prints.
 
-use super::simulate::{simulate, SimulateArgs};
+use super::simulate::{run_cell, simulate, SimulateArgs};
 use super::CliError;
+use crate::eval::cell_study::{self, Spread, Target};
 use crate::eval::figures::{precision_vs_speed_svg, SpeedRow};
-use crate::sim::cell::ProcedureReport;
+use crate::geometry::{Pose, Vec3};
+use crate::sequence::Procedure;
+use crate::sim::cell::{CellOptions, Placement, ProcedureReport};
+use crate::sim::controller::{parse_orient, parse_pos};
+use crate::sim::robot::RobotParams;
+use serde::Serialize;
+
+/// Which study `cellcal evaluate <procedure>` runs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, clap::ValueEnum, Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum StudyKind {
+    /// Error against the truth over seeds and loop speeds.
+    #[default]
+    Speed,
+    /// 5.2.2: the same cell, only the noise varies (eqs. 19–20).
+    Repeatability,
+    /// 5.2.3: the object moved (or the tool bumped) before each trial, a dial indicator.
+    Precision,
+}
+
+impl StudyKind {
+    /// The trials when `--trials` is not given: 20 for repeatability, the report's 6 for
+    /// precision.
+    fn default_trials(self) -> u64 {
+        match self {
+            StudyKind::Precision => 6,
+            _ => 20,
+        }
+    }
+}
 
 /// Arguments of the virtual-cell studies.
 #[derive(Debug, clap::Args)]
 pub struct EvalCellArgs {
-    /// First seed.
+    /// The study: speed (error over seeds and speeds), repeatability (5.2.2) or precision
+    /// (5.2.3).
+    #[arg(long, value_enum, default_value_t = StudyKind::Speed)]
+    pub study: StudyKind,
+    /// Trials of the repeatability (default 20) or precision (default 6) study.
+    #[arg(long)]
+    pub trials: Option<u64>,
+    /// Trials run at the same time (each its own virtual cell; they wait on sockets and
+    /// the pty far more than they compute, and the results do not depend on it).
+    #[arg(long, default_value_t = 4)]
+    pub jobs: u64,
+    /// First seed (speed study); the cell's seed (repeatability and precision).
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
     /// Number of seeds (seed, seed+1, …).
@@ -127,6 +175,23 @@ fn write_speed_plot(
 
 /// Runs the study of one procedure.
 pub fn run(procedure: &str, args: &EvalCellArgs) -> Result<(), CliError> {
+    match args.study {
+        StudyKind::Speed => run_speed(procedure, args),
+        kind => {
+            let p = Procedure::parse(procedure).map_err(|e| CliError::Usage(e.to_string()))?;
+            let study = run_study(p, kind, args)?;
+            if args.json {
+                println!("{}", serde_json::json!(study));
+            } else {
+                print!("{}", study_text(&study));
+            }
+            Ok(())
+        }
+    }
+}
+
+/// The speed study of one procedure.
+fn run_speed(procedure: &str, args: &EvalCellArgs) -> Result<(), CliError> {
     if args.seeds == 0 || args.speeds.is_empty() {
         return Err(CliError::Usage(
             "--seeds and --speeds must not be empty".into(),
@@ -187,6 +252,389 @@ pub fn run(procedure: &str, args: &EvalCellArgs) -> Result<(), CliError> {
     Ok(())
 }
 
+/// One trial of a repeatability or precision study.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Trial {
+    /// 0-based trial number.
+    pub index: u64,
+    /// The noise streams' seed.
+    pub noise_seed: u64,
+    /// The moved parts' seed (precision only).
+    pub placement_seed: Option<u64>,
+    /// Whether the procedure finished, its result was applied and could be read.
+    pub ok: bool,
+    /// The procedure's robot time from `START` to `FINISH`'s reply, s.
+    pub duration_s: f64,
+    /// The calibrated point: the TCP in E (tools) or the frame's origin in B (objects), mm.
+    pub position_mm: Option<[f64; 3]>,
+    /// Precision: the dial indicator's reading (x, y, z), mm.
+    pub deviation_mm: Option<[f64; 3]>,
+    /// Why the trial failed: the refusal, the cell's error or the unreadable result.
+    pub failure: Option<String>,
+}
+
+/// A repeatability or precision study of one procedure.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct StudyResult {
+    /// The procedure.
+    pub procedure: String,
+    /// The study.
+    pub study: StudyKind,
+    /// The cell's seed (the truth before any move).
+    pub cell_seed: u64,
+    /// Every trial, failed ones included.
+    pub trials: Vec<Trial>,
+    /// How many trials failed.
+    pub failures: usize,
+    /// The spread of the good trials' positions (repeatability) or readings (precision).
+    pub spread: Option<Spread>,
+    /// Why there is no spread (too few good trials).
+    pub spread_error: Option<String>,
+    /// The mean duration of the good trials, s.
+    pub duration_mean_s: Option<f64>,
+}
+
+/// The noise seed of `trial` in a study of cell `seed`: far from the cell seeds the
+/// speed study uses, distinct per trial.
+fn trial_seed(seed: u64, study: StudyKind, trial: u64) -> u64 {
+    let base = match study {
+        StudyKind::Precision => 500_000,
+        _ => 100_000,
+    };
+    seed.wrapping_mul(1_000_000)
+        .wrapping_add(base)
+        .wrapping_add(trial)
+}
+
+/// The options of one trial: repeatability varies only the noise; precision also moves
+/// what the procedure calibrates.
+fn trial_options(
+    p: Procedure,
+    kind: StudyKind,
+    seed: u64,
+    trial: u64,
+    compensate: bool,
+) -> CellOptions {
+    let s = trial_seed(seed, kind, trial);
+    CellOptions {
+        seed,
+        noise_seed: Some(s),
+        placement: (kind == StudyKind::Precision).then(|| Placement {
+            seed: s,
+            moved: cell_study::moved_by(p),
+        }),
+        latency_compensation: compensate,
+        ..CellOptions::default()
+    }
+}
+
+/// The calibrated frame in `report`'s results (for tools the rotation is not needed and
+/// left as identity when absent).
+fn calibrated_frame(p: Procedure, report: &ProcedureReport) -> Result<Pose, String> {
+    let (tkey, rkey) = cell_study::result_keys(p);
+    let get = |k: &str| report.results.get(k);
+    let trans = get(tkey)
+        .and_then(|s| parse_pos(s))
+        .ok_or_else(|| format!("no readable {tkey} in the results"))?;
+    let rot = match (
+        cell_study::target(p),
+        get(rkey).and_then(|s| parse_orient(s)),
+    ) {
+        (_, Some(r)) => r,
+        (Target::Tool, None) => crate::geometry::Rot::identity(),
+        (Target::Object, None) => return Err(format!("no readable {rkey} in the results")),
+    };
+    Ok(Pose::new(trans, rot))
+}
+
+/// The dial indicator's reading after the calibration of `opts`' cell.
+fn deviation(p: Procedure, opts: &CellOptions, trial: u64, calibrated: &Pose) -> Vec3 {
+    let (truth, _) = opts.truth();
+    let real = cell_study::true_frame(p, &truth);
+    let robot = cell_study::robot_error(
+        RobotParams::default().repeatability_mm,
+        trial_seed(opts.seed, StudyKind::Precision, trial),
+    );
+    match cell_study::target(p) {
+        Target::Tool => cell_study::tool_deviation(
+            &calibrated.trans,
+            &real.trans,
+            &cell_study::indicator_orientation(),
+            &robot,
+        ),
+        Target::Object => cell_study::object_deviation(
+            calibrated,
+            &real,
+            &cell_study::indicator_point_obj(p, &truth),
+            &robot,
+        ),
+    }
+}
+
+/// Runs one trial; a refusal or a cell error is a failed trial, not an error.
+fn run_trial(p: Procedure, kind: StudyKind, seed: u64, index: u64, compensate: bool) -> Trial {
+    let opts = trial_options(p, kind, seed, index, compensate);
+    let mut trial = Trial {
+        index,
+        noise_seed: opts.noise(),
+        placement_seed: opts.placement.as_ref().map(|pl| pl.seed),
+        ok: false,
+        duration_s: 0.0,
+        position_mm: None,
+        deviation_mm: None,
+        failure: None,
+    };
+    let reports = match run_cell(&[p], &opts, &mut |_| {}) {
+        Ok(r) => r,
+        Err(e) => {
+            trial.failure = Some(format!("cell: {e}"));
+            return trial;
+        }
+    };
+    let Some(report) = reports.iter().rev().find(|r| r.name == p.as_str()) else {
+        trial.failure = Some(format!("{} did not run", p.as_str()));
+        return trial;
+    };
+    trial.duration_s = report.duration_s;
+    if !report.ok {
+        let prerequisite = reports.iter().find(|r| r.name != p.as_str() && !r.ok);
+        trial.failure = Some(match prerequisite {
+            Some(pre) => format!("prerequisite {} refused: {}", pre.name, pre.reply),
+            None => format!("refused: {}", report.reply),
+        });
+        return trial;
+    }
+    match calibrated_frame(p, report) {
+        Ok(frame) => {
+            let arr = |v: Vec3| [v.x, v.y, v.z];
+            trial.position_mm = Some(arr(frame.trans));
+            if kind == StudyKind::Precision {
+                trial.deviation_mm = Some(arr(deviation(p, &opts, index, &frame)));
+            }
+            trial.ok = true;
+        }
+        Err(e) => trial.failure = Some(e),
+    }
+    trial
+}
+
+/// The spread of the good trials and the mean duration.
+fn summarise(p: Procedure, kind: StudyKind, seed: u64, trials: Vec<Trial>) -> StudyResult {
+    let good: Vec<&Trial> = trials.iter().filter(|t| t.ok).collect();
+    let points: Vec<Vec3> = good
+        .iter()
+        .filter_map(|t| match kind {
+            StudyKind::Precision => t.deviation_mm,
+            _ => t.position_mm,
+        })
+        .map(|[x, y, z]| Vec3::new(x, y, z))
+        .collect();
+    let what = format!("{} {kind:?}", p.as_str());
+    let (spread, spread_error) = match cell_study::spread(&what, &points) {
+        Ok(s) => (Some(s), None),
+        Err(e) => (None, Some(e.to_string())),
+    };
+    let duration_mean_s = (!good.is_empty())
+        .then(|| good.iter().map(|t| t.duration_s).sum::<f64>() / good.len() as f64);
+    StudyResult {
+        procedure: p.as_str().into(),
+        study: kind,
+        cell_seed: seed,
+        failures: trials.len() - good.len(),
+        trials,
+        spread,
+        spread_error,
+        duration_mean_s,
+    }
+}
+
+/// Runs a repeatability or precision study of `p`.
+pub fn run_study(
+    p: Procedure,
+    kind: StudyKind,
+    args: &EvalCellArgs,
+) -> Result<StudyResult, CliError> {
+    let n = args.trials.unwrap_or_else(|| kind.default_trials());
+    if n < 2 {
+        return Err(CliError::Usage(format!(
+            "--trials must be at least 2 (a standard deviation), got {n}"
+        )));
+    }
+    let compensate = !args.no_latency_compensation;
+    let next = std::sync::atomic::AtomicU64::new(0);
+    let worker = || {
+        let mut done = Vec::new();
+        loop {
+            let i = next.fetch_add(1, std::sync::atomic::Ordering::SeqCst);
+            if i >= n {
+                return done;
+            }
+            done.push(run_trial(p, kind, args.seed, i, compensate));
+        }
+    };
+    let mut trials: Vec<Trial> = std::thread::scope(|scope| {
+        let handles: Vec<_> = (0..args.jobs.clamp(1, n))
+            .map(|_| scope.spawn(worker))
+            .collect();
+        handles
+            .into_iter()
+            .map(|h| {
+                h.join()
+                    .map_err(|_| CliError::Runtime("a trial's thread panicked".into()))
+            })
+            .collect::<Result<Vec<_>, _>>()
+    })?
+    .into_iter()
+    .flatten()
+    .collect();
+    trials.sort_by_key(|t| t.index);
+    Ok(summarise(p, kind, args.seed, trials))
+}
+
+fn um(v: f64) -> String {
+    format!("{:.1}", v * 1e3)
+}
+
+/// The study's trials and summary as text.
+pub fn study_text(s: &StudyResult) -> String {
+    let mut out = format!(
+        "{} {:?}, cell seed {}: {} trials, {} failed\n",
+        s.procedure,
+        s.study,
+        s.cell_seed,
+        s.trials.len(),
+        s.failures
+    );
+    let column = match s.study {
+        StudyKind::Precision => "reading x/y/z µm",
+        _ => "position x/y/z mm",
+    };
+    out.push_str(&format!("trial  noise seed  ok   duration s  {column}\n"));
+    for t in &s.trials {
+        let value = match (s.study, t.deviation_mm, t.position_mm) {
+            (StudyKind::Precision, Some(d), _) => format!("{} {} {}", um(d[0]), um(d[1]), um(d[2])),
+            (StudyKind::Repeatability, _, Some(p)) => {
+                format!("{:.4} {:.4} {:.4}", p[0], p[1], p[2])
+            }
+            _ => t.failure.clone().unwrap_or_default(),
+        };
+        out.push_str(&format!(
+            "{:>5}  {:>10}  {:<4} {:>10.2}  {value}\n",
+            t.index,
+            t.noise_seed,
+            if t.ok { "yes" } else { "NO" },
+            t.duration_s
+        ));
+    }
+    match (&s.spread, &s.spread_error) {
+        (Some(sp), _) => {
+            let name = match s.study {
+                StudyKind::Precision => "precision (σ of distance)",
+                _ => "repeatability (eq. 20)",
+            };
+            out.push_str(&format!(
+                "σ x/y/z {} / {} / {} µm; {name} {} µm; largest {} {} µm\n",
+                um(sp.sigma_mm[0]),
+                um(sp.sigma_mm[1]),
+                um(sp.sigma_mm[2]),
+                um(sp.rss_mm),
+                match s.study {
+                    StudyKind::Precision => "reading",
+                    _ => "from P_f",
+                },
+                um(match s.study {
+                    StudyKind::Precision => sp.max_norm_mm,
+                    _ => sp.max_from_mean_mm,
+                }),
+            ));
+        }
+        (None, Some(e)) => out.push_str(&format!("no spread: {e}\n")),
+        (None, None) => {}
+    }
+    if let Some(d) = s.duration_mean_s {
+        out.push_str(&format!("mean duration {d:.2} s\n"));
+    }
+    out
+}
+
+/// The report's figures (chapter V) beside which `all` prints each procedure's:
+/// (repeatability µm, precision mm, duration s).
+fn report_figures(p: Procedure) -> (Option<f64>, Option<f64>, Option<f64>) {
+    match p {
+        Procedure::UshapeTool | Procedure::UshapeObject => (Some(10.5), Some(0.2), Some(30.0)),
+        Procedure::ThreePlane => (Some(12.0), Some(0.15), Some(10.0)),
+        Procedure::Blisk => (None, None, Some(8.0)),
+        Procedure::LaserTool => (None, None, None),
+    }
+}
+
+/// One row of the `all` table.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct AllRow {
+    /// The repeatability study.
+    pub repeatability: StudyResult,
+    /// The precision study.
+    pub precision: StudyResult,
+}
+
+/// The `all` table: every procedure's repeatability and precision beside the report's.
+pub fn all_table(rows: &[AllRow]) -> String {
+    let opt = |v: Option<f64>, f: &dyn Fn(f64) -> String| v.map_or_else(|| "-".into(), f);
+    let mut out = String::from(
+        "procedure      repeat. µm (report)  precision mm (report)  max mm  duration s (report)  failed\n",
+    );
+    for r in rows {
+        let p = Procedure::parse(&r.repeatability.procedure).ok();
+        let (rr, rp, rd) = p.map_or((None, None, None), report_figures);
+        let rep = r.repeatability.spread.map(|s| s.rss_mm * 1e3);
+        let prec = r.precision.spread.map(|s| s.rss_mm);
+        let max = r.precision.spread.map(|s| s.max_norm_mm);
+        let dur = r
+            .precision
+            .duration_mean_s
+            .or(r.repeatability.duration_mean_s);
+        out.push_str(&format!(
+            "{:<14} {:>9} {:>9}  {:>11} {:>9}  {:>6}  {:>9} {:>9}  {}+{}\n",
+            r.repeatability.procedure,
+            opt(rep, &|v| format!("{v:.1}")),
+            opt(rr, &|v| format!("({v})")),
+            opt(prec, &|v| format!("{v:.3}")),
+            opt(rp, &|v| format!("({v})")),
+            opt(max, &|v| format!("{v:.3}")),
+            opt(dur, &|v| format!("{v:.1}")),
+            opt(rd, &|v| format!("({v})")),
+            r.repeatability.failures,
+            r.precision.failures,
+        ));
+    }
+    out
+}
+
+/// `cellcal evaluate all`: the repeatability and precision of every procedure, one table.
+pub fn run_all(args: &EvalCellArgs) -> Result<(), CliError> {
+    let mut rows = Vec::new();
+    for p in Procedure::ALL {
+        let repeatability = run_study(p, StudyKind::Repeatability, args)?;
+        let precision = run_study(p, StudyKind::Precision, args)?;
+        if !args.json {
+            eprint!("{}{}", study_text(&repeatability), study_text(&precision));
+        }
+        rows.push(AllRow {
+            repeatability,
+            precision,
+        });
+    }
+    if args.json {
+        println!(
+            "{}",
+            serde_json::json!({"cell_seed": args.seed, "procedures": rows})
+        );
+    } else {
+        print!("{}", all_table(&rows));
+    }
+    Ok(())
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -203,6 +651,7 @@ mod tests {
             crossing_error_mm: crossing,
             position_error_vec_mm: None,
             loop_speed_mm_s: 50.0,
+            results: Default::default(),
         }
     }
 

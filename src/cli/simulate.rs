@@ -55,17 +55,29 @@ pub fn simulate(
     }
     let opts = CellOptions {
         seed: args.seed,
+        noise_seed: None,
+        placement: None,
         loop_speed_mm_s: args.speed,
         realtime: args.realtime,
         latency_compensation: !args.no_latency_compensation,
         flood: None,
     };
+    run_cell(&procs, &opts, out)
+}
+
+/// Runs `procedures` in the virtual cell of `opts` on a fresh runtime (for `simulate`
+/// and the `evaluate` studies).
+pub fn run_cell(
+    procedures: &[Procedure],
+    opts: &CellOptions,
+    out: &mut (dyn FnMut(String) + Send),
+) -> Result<Vec<ProcedureReport>, CliError> {
     let rt = tokio::runtime::Builder::new_multi_thread()
         .worker_threads(2)
         .enable_all()
         .build()
         .map_err(|e| CliError::Runtime(format!("tokio runtime: {e}")))?;
-    rt.block_on(cell::run(&procs, &opts, out))
+    rt.block_on(cell::run(procedures, opts, out))
         .map_err(|e| CliError::Runtime(e.to_string()))
 }
 

@@ -32,7 +32,7 @@ use crate::sim::controller::{parse_orient, parse_pos, Action, ControllerError, V
 use crate::sim::laser::{LaserModel, LaserParams};
 use crate::sim::robot::{ControllerClock, IoInterruptSchedule, LinkModel, Robot, RobotParams};
 use crate::sim::scene::Scene;
-use crate::sim::truth::{Nominal, Truth};
+use crate::sim::truth::{Moved, Nominal, Truth};
 use crate::time::Nanos;
 use serde::Serialize;
 use std::cmp::Ordering as CmpOrdering;
@@ -96,8 +96,16 @@ fn io_err(what: &'static str) -> impl FnOnce(std::io::Error) -> CellError {
 /// Options of one virtual-cell run.
 #[derive(Debug, Clone)]
 pub struct CellOptions {
-    /// The seed of the cell (truth, noise).
+    /// The seed of the cell: the truth (mounts, placements) and, unless `noise_seed` is
+    /// set, the noise streams.
     pub seed: u64,
+    /// The seed of the noise streams (robot, laser, controller clock, link, interrupt
+    /// ticks); `None` uses `seed`. Varying it alone repeats a calibration of the same
+    /// cell (5.2.2).
+    pub noise_seed: Option<u64>,
+    /// What the operator moved since the cell of `seed` was set up, and the seed of the
+    /// new placement ([`Truth::draw_moved`]); `None` is the cell as drawn.
+    pub placement: Option<Placement>,
     /// The U-tool loop speed, mm/s (default: the sequences' 400).
     pub loop_speed_mm_s: Option<f64>,
     /// Sleep until each event's time (a rehearsal with real timing).
@@ -116,10 +124,37 @@ impl Default for CellOptions {
     fn default() -> Self {
         Self {
             seed: DEFAULT_SEED,
+            noise_seed: None,
+            placement: None,
             loop_speed_mm_s: None,
             realtime: false,
             latency_compensation: true,
             flood: None,
+        }
+    }
+}
+
+/// Parts of the cell moved to a placement drawn from `seed`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Placement {
+    /// The seed the moved parts are drawn from.
+    pub seed: u64,
+    /// The parts moved.
+    pub moved: Vec<Moved>,
+}
+
+impl CellOptions {
+    /// The seed of the noise streams.
+    pub fn noise(&self) -> u64 {
+        self.noise_seed.unwrap_or(self.seed)
+    }
+
+    /// The cell these options run: [`Truth::draw`] of `seed`, with the placement's parts
+    /// moved.
+    pub fn truth(&self) -> (Truth, Nominal) {
+        match &self.placement {
+            None => Truth::draw(self.seed),
+            Some(p) => Truth::draw_moved(self.seed, p.seed, &p.moved),
         }
     }
 }
@@ -150,6 +185,11 @@ pub struct ProcedureReport {
     pub position_error_vec_mm: Option<[f64; 3]>,
     /// The U-tool loop speed used, mm/s.
     pub loop_speed_mm_s: f64,
+    /// The `GET` results as the controller received them (key → value text), for
+    /// studies that need the calibrated frame itself. Not serialised: `simulate --json`
+    /// prints the scores only.
+    #[serde(skip)]
+    pub results: std::collections::BTreeMap<String, String>,
 }
 
 /// The procedures to run for `requested`, prerequisites first, each once.
@@ -577,6 +617,7 @@ impl Cell<'_> {
             crossing_error_mm: crossing_error(p, &self.truth, &outcome.results),
             position_error_vec_mm: error_vector(p, &self.truth, &outcome.results),
             loop_speed_mm_s: nominal.motion.loop_speed_mm_s,
+            results: outcome.results.clone(),
         })
     }
 }
@@ -782,7 +823,8 @@ pub async fn run(
     opts: &CellOptions,
     out: &mut (dyn FnMut(String) + Send),
 ) -> Result<Vec<ProcedureReport>, CellError> {
-    let (truth, nominal) = Truth::draw(opts.seed);
+    let (truth, nominal) = opts.truth();
+    let noise = opts.noise();
     let mut motion = MotionNominal::default();
     if let Some(v) = opts.loop_speed_mm_s {
         motion.loop_speed_mm_s = v;
@@ -830,6 +872,15 @@ pub async fn run(
         opts.seed,
         slave.name().unwrap_or_default()
     ));
+    if let Some(n) = opts.noise_seed {
+        out(format!("virtual cell: noise seed {n}"));
+    }
+    if let Some(p) = &opts.placement {
+        out(format!(
+            "virtual cell: {:?} moved (placement seed {})",
+            p.moved, p.seed
+        ));
+    }
     let home = Pose::new(
         Vec3::new(800.0, 0.0, 600.0),
         crate::geometry::rot_from_abb([0.0, 1.0, 0.0, 0.0])
@@ -861,13 +912,13 @@ pub async fn run(
         pty,
         edges_tx,
         codec,
-        robot: Robot::new(home, RobotParams::default(), opts.seed),
+        robot: Robot::new(home, RobotParams::default(), noise),
         scene: truth.scene(),
-        laser: LaserModel::new(truth.laser_mount, laser_params, opts.seed),
+        laser: LaserModel::new(truth.laser_mount, laser_params, noise),
         truth,
-        ctrl_clock: ControllerClock::new(opts.seed),
-        link_model: LinkModel::new(opts.seed),
-        ticks: IoInterruptSchedule::new(50.0, opts.seed),
+        ctrl_clock: ControllerClock::new(noise),
+        link_model: LinkModel::new(noise),
+        ticks: IoInterruptSchedule::new(50.0, noise),
         heap: BinaryHeap::new(),
         order: 0,
         sensor_until: 0.0,

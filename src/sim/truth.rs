@@ -114,6 +114,26 @@ pub struct Truth {
     pub drill: Rod,
 }
 
+/// A part of the cell the operator can move (or bump) between calibrations without
+/// changing the rest: see [`Truth::draw_moved`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum Moved {
+    /// The bevelled cylinder's stand on the table.
+    Cylinder,
+    /// The ingot's placement on the table (its faces stay the same).
+    Ingot,
+    /// The blisk's placement on the table.
+    Blisk,
+    /// The fixed rod of the mirror case (B).
+    FixedRod,
+    /// The laser on the flange (E), bumped.
+    LaserMount,
+    /// The rod calibrator on the flange (E), bumped: the real TCP moves.
+    Rod,
+    /// The drill bit on the flange (E), re-clamped: its tip and axis move, its radius not.
+    Drill,
+}
+
 /// The U-tool beams' non-coplanarity after adjustment (4.4.1.3), mm.
 pub const UTOOL_BEAM_OFFSET_MM: f64 = 0.040;
 /// The ingot's manufacturing tolerance (4.3.2.3), mm.
@@ -152,6 +172,35 @@ impl Truth {
                 perturb_rod(&n, radius, 1.0, 1.0, 2.0, &mut rng)
             },
         };
+        (truth, nominal)
+    }
+
+    /// The cell of `cell_seed` with only the `moved` parts redrawn from `placement_seed`:
+    /// what an operator moves between two calibrations (an object put down again, a tool
+    /// bumped). A moved part is taken from `Truth::draw(placement_seed)`, so it follows the
+    /// same stream order and bounds as the default draw, and `draw_moved(s, s, _)` is
+    /// `draw(s)`. Everything not in `moved` is `draw(cell_seed)`'s, bit for bit; a moved
+    /// ingot keeps its faces' manufacturing errors and a moved drill its radius (the same
+    /// parts, placed again).
+    pub fn draw_moved(cell_seed: u64, placement_seed: u64, moved: &[Moved]) -> (Truth, Nominal) {
+        let (mut truth, nominal) = Truth::draw(cell_seed);
+        let (other, _) = Truth::draw(placement_seed);
+        for part in moved {
+            match part {
+                Moved::Cylinder => truth.cylinder = other.cylinder,
+                Moved::Ingot => truth.ingot.frame = other.ingot.frame,
+                Moved::Blisk => truth.blisk = other.blisk,
+                Moved::FixedRod => truth.fixed_rod = other.fixed_rod,
+                Moved::LaserMount => truth.laser_mount = other.laser_mount,
+                Moved::Rod => truth.rod = other.rod,
+                Moved::Drill => {
+                    truth.drill = Rod {
+                        radius: truth.drill.radius,
+                        ..other.drill
+                    }
+                }
+            }
+        }
         (truth, nominal)
     }
 
@@ -468,6 +517,66 @@ mod tests {
             Truth::draw(11).1,
             Truth::draw(12).1,
             "nominal does not depend on the seed"
+        );
+    }
+
+    #[test]
+    fn draw_moved_with_the_cell_seed_is_the_default_draw() {
+        let all = [
+            Moved::Cylinder,
+            Moved::Ingot,
+            Moved::Blisk,
+            Moved::FixedRod,
+            Moved::LaserMount,
+            Moved::Rod,
+            Moved::Drill,
+        ];
+        assert_eq!(Truth::draw_moved(5, 5, &all), Truth::draw(5));
+        assert_eq!(Truth::draw_moved(5, 9, &[]), Truth::draw(5));
+    }
+
+    #[test]
+    fn draw_moved_moves_only_the_named_part() {
+        let (base, nominal) = Truth::draw(4);
+        let (ingot, n2) = Truth::draw_moved(4, 77, &[Moved::Ingot]);
+        assert_eq!(n2, nominal);
+        assert_ne!(ingot.ingot.frame, base.ingot.frame);
+        assert_eq!(ingot.ingot.face_errors, base.ingot.face_errors);
+        let restored = Truth {
+            ingot: base.ingot,
+            ..ingot
+        };
+        assert_eq!(restored, base, "only the ingot's frame differs");
+
+        let (drill, _) = Truth::draw_moved(4, 77, &[Moved::Drill]);
+        assert_ne!(drill.drill.tip_e, base.drill.tip_e);
+        assert_eq!(drill.drill.radius, base.drill.radius);
+        assert_eq!(
+            Truth {
+                drill: base.drill,
+                ..drill
+            },
+            base
+        );
+
+        let (rod, _) = Truth::draw_moved(4, 77, &[Moved::Rod]);
+        assert_ne!(rod.rod_tcp(), base.rod_tcp());
+        assert_eq!(
+            Truth {
+                rod: base.rod,
+                ..rod
+            },
+            base
+        );
+
+        let (laser, _) = Truth::draw_moved(4, 77, &[Moved::LaserMount]);
+        assert_ne!(laser.laser_mount, base.laser_mount);
+        assert_eq!(
+            Truth {
+                laser_mount: base.laser_mount,
+                ..laser
+            },
+            base
         );
     }
 
