@@ -241,13 +241,11 @@ mod tests {
         // Six readings with per-axis σ known by construction: ±a on x, ±b on y, ±c on z.
         let (a, b, c) = (0.1685, 0.1418, 0.0436);
         let k = (6.0f64 / 5.0).sqrt();
-        let pts: Vec<Vec3> = [1.0, -1.0, 1.0, -1.0, 1.0, -1.0]
-            .iter()
-            .enumerate()
-            .map(|(i, s)| {
-                let t = if i < 3 { 1.0 } else { -1.0 };
-                Vec3::new(s * a, t * b, s * t * c) / k
-            })
+        let sx = [1.0, -1.0, 1.0, -1.0, 1.0, -1.0];
+        let sy = [1.0, 1.0, 1.0, -1.0, -1.0, -1.0];
+        let sz = [1.0, 1.0, -1.0, 1.0, -1.0, -1.0];
+        let pts: Vec<Vec3> = (0..6)
+            .map(|i| Vec3::new(sx[i] * a, sy[i] * b, sz[i] * c) / k)
             .collect();
         let s = spread("dial", &pts).unwrap();
         for (got, want) in s.sigma_mm.iter().zip([a, b, c]) {
@@ -337,7 +335,7 @@ mod tests {
             let pts: Vec<Vec3> = v.iter().map(|&(x, y, z)| Vec3::new(x, y, z)).collect();
             match spread("p", &pts) {
                 Ok(s) => prop_assert!(s.rss_mm.is_finite() && s.rss_mm >= 0.0),
-                Err(e) => prop_assert!(matches!(e, StudyError::TooFew { .. })),
+                Err(e) => prop_assert!(matches!(e, StudyError::TooFew { .. }), "{}", e),
             }
         }
     }

@@ -970,6 +970,38 @@ mod tests {
     }
 
     #[test]
+    fn the_noise_seed_leaves_the_truth_and_the_placement_moves_only_its_part() {
+        let cell = CellOptions {
+            seed: 2,
+            ..CellOptions::default()
+        };
+        assert_eq!(cell.noise(), 2, "the noise seed defaults to the cell seed");
+        let noisy = CellOptions {
+            noise_seed: Some(99),
+            ..cell.clone()
+        };
+        assert_eq!(noisy.noise(), 99);
+        assert_eq!(noisy.truth(), Truth::draw(2));
+        let moved = CellOptions {
+            placement: Some(Placement {
+                seed: 42,
+                moved: vec![Moved::Blisk],
+            }),
+            ..noisy
+        };
+        let (base, _) = Truth::draw(2);
+        let (after, _) = moved.truth();
+        assert_ne!(after.blisk, base.blisk);
+        assert_eq!(
+            Truth {
+                blisk: base.blisk,
+                ..after
+            },
+            base
+        );
+    }
+
+    #[test]
     fn default_nominal_builds_every_sequence() {
         let n = default_sequence_nominal();
         assert!(sequence::build_all(&n).is_ok());
