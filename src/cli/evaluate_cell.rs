@@ -273,6 +273,9 @@ pub struct Trial {
     pub failure: Option<String>,
 }
 
+/// How a trial's failure text starts when the virtual cell itself failed.
+const CELL_ERROR: &str = "cell: ";
+
 /// A repeatability or precision study of one procedure.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct StudyResult {
@@ -284,8 +287,11 @@ pub struct StudyResult {
     pub cell_seed: u64,
     /// Every trial, failed ones included.
     pub trials: Vec<Trial>,
-    /// How many trials failed.
+    /// How many trials failed (refusals and cell errors).
     pub failures: usize,
+    /// How many of the failures are the virtual cell's own errors (a stall, a broken
+    /// socket), not the procedure's refusal.
+    pub cell_errors: usize,
     /// The spread of the good trials' positions (repeatability) or readings (precision).
     pub spread: Option<Spread>,
     /// Why there is no spread (too few good trials).
@@ -387,7 +393,7 @@ fn run_trial(p: Procedure, kind: StudyKind, seed: u64, index: u64, compensate: b
     let reports = match run_cell(&[p], &opts, &mut |_| {}) {
         Ok(r) => r,
         Err(e) => {
-            trial.failure = Some(format!("cell: {e}"));
+            trial.failure = Some(format!("{CELL_ERROR}{e}"));
             return trial;
         }
     };
@@ -441,6 +447,14 @@ fn summarise(p: Procedure, kind: StudyKind, seed: u64, trials: Vec<Trial>) -> St
         study: kind,
         cell_seed: seed,
         failures: trials.len() - good.len(),
+        cell_errors: trials
+            .iter()
+            .filter(|t| {
+                t.failure
+                    .as_deref()
+                    .is_some_and(|f| f.starts_with(CELL_ERROR))
+            })
+            .count(),
         trials,
         spread,
         spread_error,
@@ -498,12 +512,13 @@ fn um(v: f64) -> String {
 /// The study's trials and summary as text.
 pub fn study_text(s: &StudyResult) -> String {
     let mut out = format!(
-        "{} {:?}, cell seed {}: {} trials, {} failed\n",
+        "{} {:?}, cell seed {}: {} trials, {} failed ({} of them cell errors)\n",
         s.procedure,
         s.study,
         s.cell_seed,
         s.trials.len(),
-        s.failures
+        s.failures,
+        s.cell_errors
     );
     let column = match s.study {
         StudyKind::Precision => "reading x/y/z µm",
@@ -581,7 +596,7 @@ pub struct AllRow {
 pub fn all_table(rows: &[AllRow]) -> String {
     let opt = |v: Option<f64>, f: &dyn Fn(f64) -> String| v.map_or_else(|| "-".into(), f);
     let mut out = String::from(
-        "procedure      repeat. µm (report)  precision mm (report)  max mm  duration s (report)  failed\n",
+        "procedure      repeat. µm (report)  precision mm (report)  max mm  duration s (report)  failed (cell errors)\n",
     );
     for r in rows {
         let p = Procedure::parse(&r.repeatability.procedure).ok();
@@ -594,7 +609,7 @@ pub fn all_table(rows: &[AllRow]) -> String {
             .duration_mean_s
             .or(r.repeatability.duration_mean_s);
         out.push_str(&format!(
-            "{:<14} {:>9} {:>9}  {:>11} {:>9}  {:>6}  {:>9} {:>9}  {}+{}\n",
+            "{:<14} {:>9} {:>9}  {:>11} {:>9}  {:>6}  {:>9} {:>9}  {}+{} ({})\n",
             r.repeatability.procedure,
             opt(rep, &|v| format!("{v:.1}")),
             opt(rr, &|v| format!("({v})")),
@@ -605,6 +620,7 @@ pub fn all_table(rows: &[AllRow]) -> String {
             opt(rd, &|v| format!("({v})")),
             r.repeatability.failures,
             r.precision.failures,
+            r.repeatability.cell_errors + r.precision.cell_errors,
         ));
     }
     out
