@@ -2,7 +2,11 @@
 //!
 //! Each `END LOOP` solves the loop's eight edges for the flange position with the rod
 //! axis through the crossing (4.4.1.2); loops 2 (re-centred) and 3 (lifted) give the rod
-//! axis in E. Each `END TIP` takes the flange pose when the last beam cleared during the
+//! axis in E. A loop after those, in the next tip's tilted orientation, aims that tip: it
+//! gives the flange position with the tilted axis through the crossing, so the lift's
+//! recovery (which assumes exactly that) holds whatever the crossing's height. Without
+//! it the four-point fit returns the rod point the tilts pivoted about, not the tip.
+//! Each `END TIP` takes the flange pose when the last beam cleared during the
 //! lift along the axis, and moves it back along the axis by the exact recovery
 //! ([`ushape::recovery_exact`]: the tip centre is `r·|cot φ|` past the crossing when a beam
 //! at angle `φ` to the axis clears; the larger of the two beams' values, the beam that
@@ -41,7 +45,17 @@ struct TipRec {
     corrected: Pose,
     tilt_deg: f64,
     recovery_mm: f64,
+    /// Whether an aim loop in this tip's orientation came just before it.
+    aimed: bool,
+    /// Loops done when this tip ended.
+    loops_before: usize,
+    /// How far the lift moved the axis off the aimed crossing (across the measured
+    /// axis), mm; removed from `corrected`.
+    drift_mm: f64,
 }
+
+/// An aim loop's orientation must match its tip's within this (degrees).
+const AIM_ROT_TOL_DEG: f64 = 0.5;
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 enum Phase {
@@ -158,15 +172,46 @@ impl UshapeToolRun {
                 .map_err(|e| refused(format!("tip recovery: {e}")))?;
             recovery_mm = recovery_mm.max(s);
         }
-        let corrected = Pose::new(raw.trans + axis_b * recovery_mm, raw.rot);
-        tracing::info!(step = "tip", tilt_deg, recovery_mm, "tip found");
+        // A lift not exactly along the rod moves the axis off the crossing the aim loop
+        // found; the tip sits where the axis passes, so take that drift back.
+        let aim = self.aim_loop(&raw).map(|l| l.fix.crossing());
+        let drift = aim.map_or(Vec3::zeros(), |at| {
+            let moved = raw.trans - at;
+            moved - axis_b * moved.dot(&axis_b)
+        });
+        let corrected = Pose::new(raw.trans + axis_b * recovery_mm - drift, raw.rot);
+        let aimed = aim.is_some();
+        let drift_mm = drift.norm();
+        tracing::info!(
+            step = "tip",
+            tilt_deg,
+            recovery_mm,
+            aimed,
+            drift_mm,
+            "tip found"
+        );
         self.tips.push(TipRec {
             raw,
             corrected,
             tilt_deg,
             recovery_mm,
+            aimed,
+            loops_before: self.loops.len(),
+            drift_mm,
         });
         Ok(format_pos(&corrected.trans))
+    }
+
+    /// This tip's aim loop: the last loop, if it came after the axis loops and the
+    /// previous tip, in this tip's orientation.
+    fn aim_loop(&self, raw: &Pose) -> Option<&LoopRec> {
+        let after = self.tips.last().map_or(AXIS_LOOPS, |t| t.loops_before);
+        if self.loops.len() <= after {
+            return None;
+        }
+        self.loops
+            .last()
+            .filter(|l| crate::geometry::angle_between_deg(&l.fix.rot, &raw.rot) <= AIM_ROT_TOL_DEG)
     }
 
     fn solve(&self, config: &ProcedureConfig) -> Result<Outcome, ErrorReply> {
@@ -331,6 +376,8 @@ impl Procedure for UshapeToolRun {
                 "corrected": jv(&t.corrected.trans),
                 "tilt_deg": t.tilt_deg,
                 "recovery_mm": t.recovery_mm,
+                "aimed": t.aimed,
+                "drift_mm": t.drift_mm,
             })).collect::<Vec<_>>(),
         })
     }
