@@ -537,6 +537,32 @@ impl Cell<'_> {
         Ok(())
     }
 
+    /// Connects and says `HELLO`, as the comm module's `CcOpen` does. The daemon frees the
+    /// last module's session only once it has seen that connection close, so a new one may
+    /// still be refused (`ERR 420`, then closed): like the RAPID module on
+    /// `ERR_SOCK_CLOSED`, wait 50 ms of robot time and try again.
+    async fn open_session(&mut self) -> Result<String, CellError> {
+        let mut last = String::new();
+        for attempt in 1..=SESSION_ATTEMPTS {
+            self.link = Some(connect(self.addr).await?);
+            let at = self.robot.now();
+            match self.request("HELLO 1", at).await {
+                Ok(hello) if hello.starts_with("OK HELLO") => return Ok(hello),
+                Ok(reply) => last = reply,
+                Err(e) => last = e.to_string(),
+            }
+            self.link = None;
+            (self.out)(format!(
+                "[{at:8.3} s] controller: session refused ({last}); retry {attempt}"
+            ));
+            tokio::time::sleep(Duration::from_millis(2 * attempt as u64)).await;
+            self.robot.wait(0.05);
+        }
+        Err(CellError::Stalled {
+            what: format!("a session: {SESSION_ATTEMPTS} attempts, the last: {last}"),
+        })
+    }
+
     async fn run_procedure(
         &mut self,
         p: Procedure,
@@ -549,9 +575,8 @@ impl Cell<'_> {
         };
         self.sensor_until = self.robot.now();
         // Each module opens its own session (CcOpen: connect, HELLO) and closes it (BYE).
-        self.link = Some(connect(self.addr).await?);
+        let hello = self.open_session().await?;
         let at = self.robot.now();
-        let hello = self.request("HELLO 1", at).await?;
         self.flood_gate.store(true, Ordering::SeqCst);
         (self.out)(format!(
             "[{at:8.3} s] controller connected: HELLO 1 -> {hello}"
@@ -621,6 +646,9 @@ impl Cell<'_> {
         })
     }
 }
+
+/// How often the controller tries to open a session before it gives up.
+const SESSION_ATTEMPTS: u32 = 20;
 
 /// How many connections flood the daemon when [`CellOptions::flood`] is set.
 const FLOODERS: usize = 3;
