@@ -24,8 +24,10 @@ use crate::solve::laser_beam::{self, LaserBeamConfig};
 use serde_json::{json, Value};
 use std::collections::BTreeMap;
 
-/// Scans per station.
-pub const SCANS_PER_STATION: usize = 3;
+/// Fewest scans per station (three edge points fix a circle).
+pub const MIN_SCANS_PER_STATION: usize = 3;
+/// Most scans per station.
+pub const MAX_SCANS_PER_STATION: usize = 12;
 /// Fewest stations for `FINISH`.
 pub const MIN_STATIONS: usize = 5;
 
@@ -125,9 +127,9 @@ impl LaserToolRun {
 
     fn end_station(&mut self) -> Result<String, ErrorReply> {
         let station = self.current()?;
-        if station.scans.len() != SCANS_PER_STATION {
+        if station.scans.len() < MIN_SCANS_PER_STATION {
             return Err(out_of_order(format!(
-                "station has {} scans, {SCANS_PER_STATION} needed",
+                "station has {} scans, at least {MIN_SCANS_PER_STATION} needed",
                 station.scans.len()
             )));
         }
@@ -279,8 +281,10 @@ impl Procedure for LaserToolRun {
             }
             (Step::Scan, Phase::Station) => {
                 let done = self.stations.last().map_or(0, |s| s.scans.len());
-                if done >= SCANS_PER_STATION {
-                    return Err(out_of_order("station already has 3 scans: END STATION"));
+                if done >= MAX_SCANS_PER_STATION {
+                    return Err(out_of_order(format!(
+                        "station already has {MAX_SCANS_PER_STATION} scans: END STATION"
+                    )));
                 }
                 self.phase = Phase::Scan;
                 Ok(())

@@ -94,9 +94,19 @@ fn scan(
     seq.push(Instr::Report(false));
 }
 
-/// laser-tool: S = 5 stations, 3 radial scans each across the cylinder's inner edge.
-/// Stations 1 and 2 share the home orientation at two heights (the beam direction,
-/// 4.3.1.2 step 5); stations 3–5 are tilted about three horizontal axes (step 6).
+/// Radial scans per laser-tool station, evenly spread round the edge: six edge points
+/// give the circle centre by least squares (√2 less noise than three, and a check).
+const SCANS_PER_STATION: usize = 6;
+
+/// Stations 1 and 2 read this far below and above the stand-off: the beam direction is
+/// `Δc / ΔL`, so a large `ΔL` divides the centres' error; ±12 mm keeps the readings
+/// inside the CD33-85's 65–105 mm with 8 mm to spare.
+const DIRECTION_HALF_SPAN_MM: f64 = 12.0;
+
+/// laser-tool: S = 5 stations, [`SCANS_PER_STATION`] radial scans each across the
+/// cylinder's inner edge. Stations 1 and 2 share the home orientation at two heights
+/// (the beam direction, 4.3.1.2 step 5); stations 3–5 are tilted about three
+/// horizontal axes (step 6).
 pub(super) fn laser_tool(n: &SequenceNominal) -> Result<Sequence, SequenceError> {
     let g = laser_geom(n)?;
     let centre = vec3("cylinder.centre", n.cylinder.centre)?;
@@ -114,7 +124,10 @@ pub(super) fn laser_tool(n: &SequenceNominal) -> Result<Sequence, SequenceError>
     }
     let (u, v) = plane_axes(&axis);
     let down = aim(&g, &-axis);
-    let mut stations: Vec<(Rot, f64)> = vec![(down, g.standoff - 5.0), (down, g.standoff + 7.0)];
+    let mut stations: Vec<(Rot, f64)> = vec![
+        (down, g.standoff - DIRECTION_HALF_SPAN_MM),
+        (down, g.standoff + DIRECTION_HALF_SPAN_MM),
+    ];
     for k in 0..3 {
         let phi = (k as f64) * 120.0_f64.to_radians();
         let tilt_axis = u * phi.cos() + v * phi.sin();
@@ -133,8 +146,8 @@ pub(super) fn laser_tool(n: &SequenceNominal) -> Result<Sequence, SequenceError>
             stations.len()
         ));
         seq.request(format!("BEGIN STATION {station}"));
-        for j in 0..3 {
-            let theta = (30.0 + 120.0 * j as f64).to_radians();
+        for j in 0..SCANS_PER_STATION {
+            let theta = (30.0 + 360.0 * j as f64 / SCANS_PER_STATION as f64).to_radians();
             let radial = u * theta.cos() + v * theta.sin();
             let spot_a = centre + radial * (radius - half);
             let spot_b = centre + radial * (radius + half);
@@ -343,7 +356,7 @@ mod tests {
             }
             assert!((70.0..100.0).contains(&s), "{name}: reading {s}");
         }
-        assert_eq!(scans, 15);
+        assert_eq!(scans, 5 * SCANS_PER_STATION);
     }
 
     #[test]

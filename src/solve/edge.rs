@@ -417,7 +417,15 @@ fn fit_two_segments(
     let yc: Vec<f64> = ys.iter().map(|y| y - y0).collect();
     let sums = PrefixSums::new(&xc, &yc);
     let min_seg = cfg.min_segment_samples;
+    let mut m = m;
     let mut k = best_split(&sums, 0, m, min_seg);
+    // The edge is the run's first corner: when the best split is a later, stronger one
+    // (the far end of a bevel meeting a side wall seen at a grazing angle), the run ends
+    // before it and is split again.
+    while let Some(end) = earlier_corner(&sums, &xc, k, cfg) {
+        m = end;
+        k = best_split(&sums, 0, m, min_seg);
+    }
     // A second corner after the edge (the far end of a bevel) would bend the second
     // line: the run ends before it, so that only the first edge's two faces are fitted.
     let m = match later_corner(&sums, &xc, k, m, cfg) {
@@ -513,6 +521,33 @@ fn later_corner(
         end -= 1;
     }
     Some(end)
+}
+
+/// Whether the first segment `0..k` bends significantly itself (the same test as the
+/// edge's), leaving out the blur of the corner at `k`; if so, the end of the run before
+/// that blur, so that the corner at `k` and what follows it are dropped.
+fn earlier_corner(sums: &PrefixSums, xc: &[f64], k: usize, cfg: &EdgeConfig) -> Option<usize> {
+    let min_seg = cfg.min_segment_samples;
+    let corner = *xc.get(k)?;
+    let end = (0..k)
+        .rev()
+        .find(|&i| (corner - xc[i]).abs() >= 2.0 * cfg.corner_exclusion_mm)?
+        + 1;
+    if end < 2 * min_seg + 1 {
+        return None;
+    }
+    let j = best_split(sums, 0, end, min_seg);
+    let (a, b) = (sums.line(0, j), sums.line(j, end));
+    let change = (a.b - b.b).abs();
+    let five_sigma = 5.0 * (a.var_slope() + b.var_slope()).sqrt();
+    if change < cfg.min_slope_change || change <= five_sigma {
+        return None;
+    }
+    let mut cut = k;
+    while cut > 0 && (corner - xc[cut - 1]).abs() < cfg.corner_exclusion_mm {
+        cut -= 1;
+    }
+    Some(cut)
 }
 
 fn intersection(l1: &LineStats, l2: &LineStats) -> Option<f64> {
@@ -625,6 +660,34 @@ mod tests {
                 (e.slopes[1] - 1.0).abs() < 0.02,
                 "seed {seed}: {:?}",
                 e.slopes
+            );
+        }
+    }
+
+    /// A tilted beam sees the side wall past the bevel's far corner at a grazing angle:
+    /// flat to s = 10, 45° bevel to s = 13, then a face at slope 10 (a stronger corner
+    /// than the edge).
+    fn bevel_then_grazing_wall(x: f64) -> Option<f64> {
+        if x < 10.0 {
+            Some(85.0)
+        } else if x < 13.0 {
+            Some(85.0 + (x - 10.0))
+        } else if x < 14.5 {
+            Some(88.0 + 10.0 * (x - 13.0))
+        } else {
+            None
+        }
+    }
+
+    #[test]
+    fn the_first_corner_is_the_edge_when_a_later_one_is_stronger() {
+        for seed in 0..5 {
+            let (s, r) = scan(7.5, 16.0, 0.01, seed, bevel_then_grazing_wall);
+            let e = detect_edge(&s, &r, &EdgeConfig::default()).unwrap();
+            assert!((e.edge_s - 10.0).abs() < 0.02, "seed {seed}: {e:?}");
+            assert!(
+                (e.slopes[1] - 1.0).abs() < 0.02 && e.rms_mm[0] < 0.02,
+                "seed {seed}: {e:?}"
             );
         }
     }
