@@ -226,13 +226,27 @@ pub(super) fn three_plane(n: &SequenceNominal) -> Result<Sequence, SequenceError
         ));
         measured.push((face, i, point, normal));
     }
-    for (face, i, point, normal) in measured {
+    // Face by face: the sensor reads from the stand-off, so within a face it moves from
+    // point to point directly and backs off by the clearance only to change faces.
+    measured.sort_by_key(|m| m.0);
+    let last_of_face: Vec<bool> = (0..measured.len())
+        .map(|k| {
+            measured
+                .get(k + 1)
+                .map_or(true, |next| next.0 != measured[k].0)
+        })
+        .collect();
+    let mut previous_face = None;
+    for ((face, i, point, normal), last) in measured.into_iter().zip(last_of_face) {
         let r = aim(&g, &-normal);
         let at = flange_for_spot(&point, g.standoff, &r, &g.origin, &g.dir);
         let t = seq.constant(&format!("pP{face}{i}"), arr(&at), quat(&r));
         seq.say(format!("three-plane: face {face}, point {i}"));
         let off = arr(&(normal * clearance));
-        seq.move_l(Place::offs(&t, off), n.motion.transfer_speed_mm_s);
+        if previous_face != Some(face) {
+            seq.move_l(Place::offs(&t, off), n.motion.transfer_speed_mm_s);
+        }
+        previous_face = Some(face);
         seq.move_l(Place::at(&t), n.motion.transfer_speed_mm_s);
         seq.push(Instr::Report(true));
         seq.push(Instr::Wait {
@@ -241,7 +255,9 @@ pub(super) fn three_plane(n: &SequenceNominal) -> Result<Sequence, SequenceError
         seq.push(Instr::PoseNow);
         seq.request_then(format!("MEASURE {face} {i}"), "[");
         seq.push(Instr::Report(false));
-        seq.move_l(Place::offs(&t, off), n.motion.transfer_speed_mm_s);
+        if last {
+            seq.move_l(Place::offs(&t, off), n.motion.transfer_speed_mm_s);
+        }
     }
     seq.push(Instr::Finish {
         apply: Apply::Wobj {
@@ -374,6 +390,23 @@ mod tests {
             .filter(|i| matches!(i, Instr::Request { line, .. } if line.starts_with("MEASURE")))
             .count();
         assert_eq!((noms, measures), (9, 9));
+    }
+
+    #[test]
+    fn three_plane_backs_off_only_to_change_faces() {
+        let n = SequenceNominal::default();
+        let seq = build(Procedure::ThreePlane, &n).expect("builds");
+        let moves: Vec<&Place> = seq
+            .instrs
+            .iter()
+            .filter_map(|i| match i {
+                Instr::MoveL { to, .. } => Some(to),
+                _ => None,
+            })
+            .collect();
+        let backed_off = moves.iter().filter(|p| p.offset != [0.0; 3]).count();
+        // Nine points on three faces: in and out once per face, one move per point.
+        assert_eq!((moves.len(), backed_off), (9 + 2 * 3, 2 * 3));
     }
 
     #[test]

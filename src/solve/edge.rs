@@ -417,15 +417,7 @@ fn fit_two_segments(
     let yc: Vec<f64> = ys.iter().map(|y| y - y0).collect();
     let sums = PrefixSums::new(&xc, &yc);
     let min_seg = cfg.min_segment_samples;
-    let mut m = m;
     let mut k = best_split(&sums, 0, m, min_seg);
-    // The edge is the run's first corner: when the best split is a later, stronger one
-    // (the far end of a bevel meeting a side wall seen at a grazing angle), the run ends
-    // before it and is split again.
-    while let Some(end) = earlier_corner(&sums, &xc, k, cfg) {
-        m = end;
-        k = best_split(&sums, 0, m, min_seg);
-    }
     // A second corner after the edge (the far end of a bevel) would bend the second
     // line: the run ends before it, so that only the first edge's two faces are fitted.
     let m = match later_corner(&sums, &xc, k, m, cfg) {
@@ -435,6 +427,14 @@ fn fit_two_segments(
         }
         None => m,
     };
+    // The edge is the run's first corner: when the split is a later, stronger one (the
+    // far end of a bevel meeting a side wall seen at a grazing angle), the run ends
+    // before it and is split again.
+    let mut m = m;
+    while let Some(end) = earlier_corner(&sums, &xc, k, cfg) {
+        m = end;
+        k = best_split(&sums, 0, m, min_seg);
+    }
     let xc = &xc[..m];
     let (mut l1, mut l2) = (sums.line(0, k), sums.line(k, m));
     let mut edge = intersection(&l1, &l2).unwrap_or(xc[k]);
@@ -523,10 +523,15 @@ fn later_corner(
     Some(end)
 }
 
-/// Whether the first segment `0..k` bends significantly itself (the same test as the
-/// edge's), leaving out the blur of the corner at `k`; if so, the end of the run before
+/// Whether the first segment `0..k` is not straight (RMS above `stable_rms_mm`) and
+/// bends significantly itself (the same test as the edge's), leaving out the blur of the corner at `k`; if so, the end of the run before
 /// that blur, so that the corner at `k` and what follows it are dropped.
 fn earlier_corner(sums: &PrefixSums, xc: &[f64], k: usize, cfg: &EdgeConfig) -> Option<usize> {
+    // Only a first line that is plainly not straight is searched: a straight face's
+    // residual is the laser noise, far below the stability limit.
+    if sums.line(0, k).rms() <= cfg.stable_rms_mm {
+        return None;
+    }
     let min_seg = cfg.min_segment_samples;
     let corner = *xc.get(k)?;
     let end = (0..k)
