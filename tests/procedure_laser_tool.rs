@@ -288,3 +288,10 @@ fn three_plane_needs_a_known_laser_tool() {
         .starts_with("ERR 414"));
     assert!(cell.send("START three-plane block1").starts_with("ERR 404"));
 }
+
+/// The same run against the real `cellcal run` binary: lines over TCP on 127.0.0.1, the
+/// readings through a pseudo-terminal as OPTEX frames, paced on the wall clock.
+#[test]
+fn laser_tool_then_three_plane_through_the_real_binary() {
+    procedure_support::through_the_real_binary(laser_tool_round_trip_then_three_plane_uses_it);
+}

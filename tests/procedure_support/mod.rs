@@ -3,6 +3,7 @@
 //! let each test feed laser readings and beam edges computed from known geometry.
 #![allow(dead_code)]
 
+pub mod daemon;
 pub mod sim;
 pub mod utool;
 
@@ -21,6 +22,34 @@ pub const CTRL_OFFSET_MS: f64 = 5_000.0;
 /// One-way link delay, ms.
 pub const LINK_MS: i64 = 7;
 
+thread_local! {
+    static REAL_BINARY: std::cell::Cell<bool> = const { std::cell::Cell::new(false) };
+}
+
+/// Runs `scenario` with every [`Cell`] it makes played against the real `cellcal run`
+/// binary (TCP on 127.0.0.1, a pty for the laser, `E` lines for the beams, paced on the
+/// wall clock) instead of the in-process engine.
+///
+/// The cell is paced on a shared machine: when a failed attempt had an event delivered
+/// more than 5 ms late (the machine stalled the cell, which a robot cell never does), it
+/// is run again, at most three times in all; a failure without a stall fails at once.
+pub fn through_the_real_binary(scenario: impl Fn() + std::panic::RefUnwindSafe) {
+    REAL_BINARY.with(|f| f.set(true));
+    for attempt in 1..=3 {
+        daemon::take_stalled();
+        let outcome = std::panic::catch_unwind(&scenario);
+        let stalled = daemon::take_stalled();
+        match outcome {
+            Ok(()) => break,
+            Err(_) if stalled && attempt < 3 => {
+                eprintln!("attempt {attempt}: the pacing stalled over 5 ms; running it again")
+            }
+            Err(panic) => std::panic::resume_unwind(panic),
+        }
+    }
+    REAL_BINARY.with(|f| f.set(false));
+}
+
 pub struct Cell {
     pub engine: Engine,
     pub now: Nanos,
@@ -28,6 +57,9 @@ pub struct Cell {
     pub edge_seq: u64,
     pub saved: Vec<CalibrationRecord>,
     pub laser_sigma: f64,
+    /// When set, every line, reading and edge goes to this real `cellcal run` instead of
+    /// the in-process `engine`.
+    pub daemon: Option<daemon::RealDaemon>,
 }
 
 impl Cell {
@@ -35,22 +67,31 @@ impl Cell {
         Self::with_known(config, seed, vec![])
     }
 
-    /// A cell whose engine knows these stored calibrations.
+    /// A cell whose engine knows these stored calibrations. Inside
+    /// [`through_the_real_binary`] it is the real `cellcal run` that knows them.
     pub fn with_known(config: ProcedureConfig, seed: u64, known: Vec<CalibrationRecord>) -> Self {
+        let real = REAL_BINARY.with(|f| f.get());
         let mut c = Self {
-            engine: Engine::new(config, known),
+            engine: Engine::new(config.clone(), known.clone()),
             now: 1_000 * MS,
             rng: ChaCha8Rng::seed_from_u64(seed),
             edge_seq: 0,
             saved: vec![],
             laser_sigma: 0.01,
+            daemon: None,
         };
+        if real {
+            c.daemon = Some(daemon::RealDaemon::start(&config, &known, c.now));
+        }
         assert!(c.send("HELLO 1").starts_with("OK HELLO 1 cellcal"));
         c
     }
 
     /// Sends one request; every reply must fit a RAPID string.
     pub fn send(&mut self, line: &str) -> String {
+        if let Some(d) = self.daemon.as_mut() {
+            return Self::send_to_daemon(d, self.now, line, &mut self.saved);
+        }
         let Response { reply, effects } = self.engine.handle_line(self.now, line);
         assert!(reply.len() <= 79, "reply too long: {reply}");
         assert!(
@@ -64,6 +105,28 @@ impl Cell {
         reply
     }
 
+    fn send_to_daemon(
+        d: &mut daemon::RealDaemon,
+        now: Nanos,
+        line: &str,
+        saved: &mut Vec<CalibrationRecord>,
+    ) -> String {
+        if line.starts_with("P ") || line.starts_with("E ") {
+            d.post(now, line.to_string());
+            return "OK".into();
+        }
+        let reply = d.request(now, line);
+        assert!(reply.len() <= 79, "reply too long: {reply}");
+        assert!(
+            reply.starts_with("OK") || reply.starts_with("ERR "),
+            "{reply}"
+        );
+        if reply.starts_with("OK DONE") {
+            saved.extend(d.new_records());
+        }
+        reply
+    }
+
     /// Sends and expects `OK`, returning the body.
     pub fn ok(&mut self, line: &str) -> String {
         let r = self.send(line);
@@ -73,7 +136,10 @@ impl Cell {
 
     /// The controller went away.
     pub fn on_disconnect_for_test(&mut self) {
-        self.engine.on_disconnect(self.now);
+        match self.daemon.as_mut() {
+            Some(d) => d.reconnect(self.now),
+            None => self.engine.on_disconnect(self.now),
+        }
         assert_eq!(self.send("STATUS"), "OK IDLE");
     }
 
@@ -146,18 +212,40 @@ impl Cell {
             }
             None => Reading::NoTarget,
         };
-        self.engine.on_laser(LaserReading { stamp: t, value });
+        self.laser_reading(LaserReading { stamp: t, value });
+    }
+
+    /// A reading stamped `stamp` (sensor delays already removed).
+    pub fn laser_reading(&mut self, r: LaserReading) {
+        match self.daemon.as_mut() {
+            Some(d) => d.laser(r.stamp, r.value),
+            None => self.engine.on_laser(r),
+        }
     }
 
     pub fn edge(&mut self, t: Nanos, beam: u8, blocked: bool) {
+        let state = if blocked {
+            BeamState::Blocked
+        } else {
+            BeamState::Clear
+        };
+        self.edge_event(t, beam, state);
+    }
+
+    /// A beam edge at daemon time `t` (amplifier response already removed); with the real
+    /// binary it is the controller that stamps it and sends it as an `E` line (the
+    /// alternative wiring).
+    pub fn edge_event(&mut self, t: Nanos, beam: u8, state: BeamState) {
+        if let Some(d) = self.daemon.as_mut() {
+            let ctrl = t as f64 / MS as f64 + CTRL_OFFSET_MS;
+            let s = u8::from(state == BeamState::Blocked);
+            d.post(t + LINK_MS * MS, format!("E {ctrl:.3} {beam} {s}"));
+            return;
+        }
         self.edge_seq += 1;
         self.engine.on_edge(EdgeEvent {
             beam,
-            state: if blocked {
-                BeamState::Blocked
-            } else {
-                BeamState::Clear
-            },
+            state,
             stamp: t,
             seq: self.edge_seq,
         });
