@@ -34,7 +34,7 @@ fn laser_tool_run_reaches_the_engine_and_is_reported() {
 }
 
 #[test]
-#[ignore = "finishes now, but the beam direction is 0.2-1.7 deg off and sigma > 0.2 mm (docs/virtual-cell.md)"]
+#[ignore = "finishes on seeds 1-3 in 19 s, 0.03-0.07 mm, but the beam direction is 0.09-0.29 deg off (docs/virtual-cell.md)"]
 fn laser_tool_meets_its_limits() {
     for seed in [21, 22] {
         let r = &run("laser-tool", seed)[0];
@@ -46,7 +46,7 @@ fn laser_tool_meets_its_limits() {
 }
 
 #[test]
-#[ignore = "needs laser-tool to succeed first (see laser_tool_meets_its_limits)"]
+#[ignore = "9.1 s and 0.015-0.022 deg now, but 0.02-0.11 mm: the position follows the laser tool's"]
 fn three_plane_meets_its_limits() {
     for seed in [21, 22] {
         let reports = run("three-plane", seed);
@@ -59,7 +59,7 @@ fn three_plane_meets_its_limits() {
 }
 
 #[test]
-#[ignore = "needs laser-tool to succeed first (see laser_tool_meets_its_limits)"]
+#[ignore = "4.1 s, but 0.24-0.30 mm: more than the laser tool's error, cause not found yet"]
 fn blisk_meets_its_limits() {
     for seed in [21, 22] {
         let reports = run("blisk", seed);
