@@ -94,9 +94,19 @@ fn scan(
     seq.push(Instr::Report(false));
 }
 
-/// laser-tool: S = 5 stations, 3 radial scans each across the cylinder's inner edge.
-/// Stations 1 and 2 share the home orientation at two heights (the beam direction,
-/// 4.3.1.2 step 5); stations 3–5 are tilted about three horizontal axes (step 6).
+/// Radial scans per laser-tool station, evenly spread round the edge: six edge points
+/// give the circle centre by least squares (√2 less noise than three, and a check).
+const SCANS_PER_STATION: usize = 6;
+
+/// Stations 1 and 2 read this far below and above the stand-off: the beam direction is
+/// `Δc / ΔL`, so a large `ΔL` divides the centres' error; ±12 mm keeps the readings
+/// inside the CD33-85's 65–105 mm with 8 mm to spare.
+const DIRECTION_HALF_SPAN_MM: f64 = 12.0;
+
+/// laser-tool: S = 5 stations, [`SCANS_PER_STATION`] radial scans each across the
+/// cylinder's inner edge. Stations 1 and 2 share the home orientation at two heights
+/// (the beam direction, 4.3.1.2 step 5); stations 3–5 are tilted about three
+/// horizontal axes (step 6).
 pub(super) fn laser_tool(n: &SequenceNominal) -> Result<Sequence, SequenceError> {
     let g = laser_geom(n)?;
     let centre = vec3("cylinder.centre", n.cylinder.centre)?;
@@ -114,7 +124,10 @@ pub(super) fn laser_tool(n: &SequenceNominal) -> Result<Sequence, SequenceError>
     }
     let (u, v) = plane_axes(&axis);
     let down = aim(&g, &-axis);
-    let mut stations: Vec<(Rot, f64)> = vec![(down, g.standoff - 5.0), (down, g.standoff + 7.0)];
+    let mut stations: Vec<(Rot, f64)> = vec![
+        (down, g.standoff - DIRECTION_HALF_SPAN_MM),
+        (down, g.standoff + DIRECTION_HALF_SPAN_MM),
+    ];
     for k in 0..3 {
         let phi = (k as f64) * 120.0_f64.to_radians();
         let tilt_axis = u * phi.cos() + v * phi.sin();
@@ -133,8 +146,8 @@ pub(super) fn laser_tool(n: &SequenceNominal) -> Result<Sequence, SequenceError>
             stations.len()
         ));
         seq.request(format!("BEGIN STATION {station}"));
-        for j in 0..3 {
-            let theta = (30.0 + 120.0 * j as f64).to_radians();
+        for j in 0..SCANS_PER_STATION {
+            let theta = (30.0 + 360.0 * j as f64 / SCANS_PER_STATION as f64).to_radians();
             let radial = u * theta.cos() + v * theta.sin();
             let spot_a = centre + radial * (radius - half);
             let spot_b = centre + radial * (radius + half);
@@ -213,13 +226,27 @@ pub(super) fn three_plane(n: &SequenceNominal) -> Result<Sequence, SequenceError
         ));
         measured.push((face, i, point, normal));
     }
-    for (face, i, point, normal) in measured {
+    // Face by face: the sensor reads from the stand-off, so within a face it moves from
+    // point to point directly and backs off by the clearance only to change faces.
+    measured.sort_by_key(|m| m.0);
+    let last_of_face: Vec<bool> = (0..measured.len())
+        .map(|k| {
+            measured
+                .get(k + 1)
+                .map_or(true, |next| next.0 != measured[k].0)
+        })
+        .collect();
+    let mut previous_face = None;
+    for ((face, i, point, normal), last) in measured.into_iter().zip(last_of_face) {
         let r = aim(&g, &-normal);
         let at = flange_for_spot(&point, g.standoff, &r, &g.origin, &g.dir);
         let t = seq.constant(&format!("pP{face}{i}"), arr(&at), quat(&r));
         seq.say(format!("three-plane: face {face}, point {i}"));
         let off = arr(&(normal * clearance));
-        seq.move_l(Place::offs(&t, off), n.motion.transfer_speed_mm_s);
+        if previous_face != Some(face) {
+            seq.move_l(Place::offs(&t, off), n.motion.transfer_speed_mm_s);
+        }
+        previous_face = Some(face);
         seq.move_l(Place::at(&t), n.motion.transfer_speed_mm_s);
         seq.push(Instr::Report(true));
         seq.push(Instr::Wait {
@@ -228,7 +255,9 @@ pub(super) fn three_plane(n: &SequenceNominal) -> Result<Sequence, SequenceError
         seq.push(Instr::PoseNow);
         seq.request_then(format!("MEASURE {face} {i}"), "[");
         seq.push(Instr::Report(false));
-        seq.move_l(Place::offs(&t, off), n.motion.transfer_speed_mm_s);
+        if last {
+            seq.move_l(Place::offs(&t, off), n.motion.transfer_speed_mm_s);
+        }
     }
     seq.push(Instr::Finish {
         apply: Apply::Wobj {
@@ -343,7 +372,7 @@ mod tests {
             }
             assert!((70.0..100.0).contains(&s), "{name}: reading {s}");
         }
-        assert_eq!(scans, 15);
+        assert_eq!(scans, 5 * SCANS_PER_STATION);
     }
 
     #[test]
@@ -361,6 +390,23 @@ mod tests {
             .filter(|i| matches!(i, Instr::Request { line, .. } if line.starts_with("MEASURE")))
             .count();
         assert_eq!((noms, measures), (9, 9));
+    }
+
+    #[test]
+    fn three_plane_backs_off_only_to_change_faces() {
+        let n = SequenceNominal::default();
+        let seq = build(Procedure::ThreePlane, &n).expect("builds");
+        let moves: Vec<&Place> = seq
+            .instrs
+            .iter()
+            .filter_map(|i| match i {
+                Instr::MoveL { to, .. } => Some(to),
+                _ => None,
+            })
+            .collect();
+        let backed_off = moves.iter().filter(|p| p.offset != [0.0; 3]).count();
+        // Nine points on three faces: in and out once per face, one move per point.
+        assert_eq!((moves.len(), backed_off), (9 + 2 * 3, 2 * 3));
     }
 
     #[test]
