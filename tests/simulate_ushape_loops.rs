@@ -45,8 +45,11 @@ fn loop_misses(seed: u64, speed: f64) -> Vec<f64> {
     let n = b1.dir().cross(&b2.dir()).normalize();
     let rot = rot_from_abb(HOME).expect("home orientation");
     let rod = truth.rod;
+    // Loops 1–3 find the crossing in the home orientation; the aim loops after them
+    // (one per tilted TIP) answer a flange position in their own orientation.
     log.iter()
         .filter_map(|l| l.split_once("END LOOP ->").map(|(_, r)| r))
+        .take(3)
         .map(|reply| {
             let flange = Pose::new(parse_pos(reply).expect("a position"), rot);
             let root = flange.transform_point(&rod.axis_point_e);
