@@ -47,7 +47,7 @@ fn ushape_tool_runs_to_a_saved_result_within_its_time() {
 }
 
 #[test]
-#[ignore = "TCP 0.05-0.22 mm off at 300-500 mm/s and 0.10-0.16 mm at 50 mm/s (seeds 1-5, residual delay removed): not the loops' timing, which 50 mm/s barely has; limit 0.05 mm"]
+#[ignore = "TCP 0.05-0.22 mm off at 300-500 mm/s and 0.06-0.16 mm at 50 mm/s (seeds 1-5, residual delay removed): not the loops' timing, which 50 mm/s barely has; limit 0.05 mm"]
 fn ushape_tool_meets_the_precision_limit_at_full_speed() {
     for seed in [11, 12, 13] {
         for speed in [300.0, 500.0] {
@@ -82,7 +82,7 @@ fn ushape_object_runs_after_its_prerequisite_within_its_time() {
 }
 
 #[test]
-#[ignore = "tip 0.08-0.21 mm, axis 0.29-0.42 deg off (seeds 1-3, none refused since loop 3 runs opposite and the residual delay is removed); the tip inherits the ushape-tool crossing's 0.13-0.15 mm; limit 0.05 mm, 0.1 deg"]
+#[ignore = "tip 0.15-0.17 mm, axis 0.24-0.35 deg off (seeds 1-3, none refused since loop 3 runs opposite and the residual delay is removed); the tip inherits the ushape-tool crossing's 0.06-0.19 mm; limit 0.05 mm, 0.1 deg"]
 fn ushape_object_meets_its_limits() {
     for seed in [11, 12] {
         let reports = run("ushape-object", seed, Some(400.0));

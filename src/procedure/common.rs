@@ -526,6 +526,18 @@ pub struct PairDelay {
     pub sensitivity_mm_per_ms: f64,
 }
 
+/// A measured delay is applied only when its σ is at most this, ns: slow loops see the
+/// delay poorly (±5 ms at 50 mm/s), and applying a wrong one would move the slow tip
+/// lifts by their speed times the error.
+pub const MAX_APPLIED_DELAY_SIGMA_NS: f64 = 0.5e6;
+
+impl PairDelay {
+    /// Whether the delay is known well enough to apply ([`MAX_APPLIED_DELAY_SIGMA_NS`]).
+    pub fn usable(&self) -> bool {
+        self.sigma_ns <= MAX_APPLIED_DELAY_SIGMA_NS
+    }
+}
+
 /// The pair's crossings may disagree by this much once the delay is removed, mm: the
 /// loops' own timing noise (1 ms pose stamps, ±0.5 ms interrupt jitter) left 0.014–0.16 mm
 /// in the virtual cell at 300–500 mm/s; more is not a timing effect.
@@ -861,6 +873,7 @@ mod tests {
         assert!((to_ms(d.delay_ns) + 1.5).abs() < 0.05, "{d:?}");
         assert!(d.disagreement_before_mm > 0.05, "{d:?}");
         assert!(d.disagreement_mm < 0.005, "{d:?}");
+        assert!(d.usable(), "{d:?}");
         for rec in [&ccw, &cw] {
             let err = rec.solve(d.delay_ns).unwrap().crossing() - cross;
             assert!(Vec3::new(err.x, err.y, 0.0).norm() < 0.005, "{err:?}");
@@ -874,6 +887,7 @@ mod tests {
         let d = delay_from_opposite_loops(&a, &b).unwrap();
         assert_eq!(d.delay_ns, 0, "{d:?}");
         assert!(d.sigma_ns.is_infinite(), "{d:?}");
+        assert!(!d.usable(), "{d:?}");
     }
 
     #[test]

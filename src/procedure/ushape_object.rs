@@ -171,6 +171,17 @@ impl UshapeObjectRun {
             Ok(p - axis.dir * p.dot(&axis.dir))
         };
         let delay = fit_delay(offset)?;
+        if !delay.usable() {
+            tracing::info!(
+                delay_ms = crate::time::to_ms(delay.delay_ns),
+                sigma_ms = delay.sigma_ns / 1e6,
+                axis_residual_mm = before,
+                "loop 3 on the axis; the residual delay is too uncertain to apply"
+            );
+            self.residual_before_mm = Some(before);
+            self.axis_residual_mm = Some(before);
+            return Ok(fix);
+        }
         let (f1, f2, f3) = (
             r1.solve(delay.delay_ns)?,
             r2.solve(delay.delay_ns)?,

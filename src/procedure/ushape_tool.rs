@@ -207,6 +207,16 @@ impl UshapeToolRun {
             return Ok(());
         }
         let d = delay_from_opposite_loops(&a.record, &b.record)?;
+        if !d.usable() {
+            let why = format!(
+                "the opposite loops see {:.2} ± {:.2} ms: too uncertain to apply",
+                crate::time::to_ms(d.delay_ns),
+                d.sigma_ns / 1e6
+            );
+            tracing::info!(reason = %why, "no residual delay applied");
+            self.delay = Delay::Unmeasured(why);
+            return Ok(());
+        }
         tracing::info!(
             delay_ms = crate::time::to_ms(d.delay_ns),
             sigma_ms = d.sigma_ns / 1e6,
