@@ -34,7 +34,7 @@ fn laser_tool_run_reaches_the_engine_and_is_reported() {
 }
 
 #[test]
-#[ignore = "finishes on seeds 1-3 in 19 s, 0.03-0.07 mm, but the beam direction is 0.09-0.29 deg off (docs/virtual-cell.md)"]
+#[ignore = "out-and-back scans: seeds 1-3 in 29.6 s, 0.010-0.039 mm, beam 0.014-0.091 deg: seed 1 still over 0.05 deg"]
 fn laser_tool_meets_its_limits() {
     for seed in [21, 22] {
         let r = &run("laser-tool", seed)[0];
@@ -46,7 +46,7 @@ fn laser_tool_meets_its_limits() {
 }
 
 #[test]
-#[ignore = "9.1 s and 0.015-0.022 deg now, but 0.02-0.11 mm: the position follows the laser tool's"]
+#[ignore = "9.1 s and 0.011-0.022 deg, 0.027-0.059 mm on seeds 2-3: the position follows the laser tool's"]
 fn three_plane_meets_its_limits() {
     for seed in [21, 22] {
         let reports = run("three-plane", seed);
@@ -59,7 +59,7 @@ fn three_plane_meets_its_limits() {
 }
 
 #[test]
-#[ignore = "4.1 s, but 0.24-0.30 mm: more than the laser tool's error, cause not found yet"]
+#[ignore = "5.6 s, 0.09-0.16 mm on seeds 1-3 (was 0.24-0.30): a radial bias of the step edge that differs between sides remains"]
 fn blisk_meets_its_limits() {
     for seed in [21, 22] {
         let reports = run("blisk", seed);

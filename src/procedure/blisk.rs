@@ -20,6 +20,9 @@
 //!   no ramp, the readings go straight from "out of range" to the flat. The edge is then
 //!   the step, midway between the last rejected and the first accepted reading, its
 //!   reading the flat's line there; the spot's partial cover biases it the same way.
+//!   A scan whose hole readings are mostly "no reading" always takes the step: the two
+//!   methods' biases differ by tenths of a millimetre, and mixing them between scans
+//!   moved the centre by 0.24–0.30 mm in the virtual cell.
 //!
 //! A nominal radius (`NOM RADIUS`) is therefore checked with the solver's 1 mm tolerance.
 //!
@@ -48,6 +51,10 @@ pub const MAX_SCANS: usize = 64;
 /// Travel after the first accepted reading in which the inner edge is looked for, mm
 /// (shorter than the flat ring beside the hole).
 pub const EDGE_WINDOW_MM: f64 = 3.0;
+/// Travel after the step over which the spot still overhangs the hole (more than the
+/// laser's 1.25 mm spot diameter over 2 plus the averaging window), mm: readings there
+/// do not give the flat's level.
+pub const PARTIAL_SPOT_MM: f64 = 1.0;
 /// Rejected readings (missing or above the threshold) that must precede the edge.
 pub const MIN_HOLE_READINGS: usize = 3;
 
@@ -100,7 +107,15 @@ pub fn inner_edge(
         return Err(not_enough("blisk scan: too short"));
     };
     let cfg = edge_config(config, Some(threshold_mm));
-    if let Ok(e) = detect_edge(s_win, r_win, &cfg) {
+    // A ramp needs the table in view: after "no reading" the first readings are the flat
+    // under a partly covered spot, and a line through their noise is no wall. Choosing the
+    // method by chance per scan would mix the two methods' radial biases into the centre.
+    let hole = profile.r.get(..first).unwrap_or_default();
+    let table_seen = 2 * hole.iter().filter(|r| r.is_some()).count() > hole.len();
+    if let Some(e) = table_seen
+        .then(|| detect_edge(s_win, r_win, &cfg).ok())
+        .flatten()
+    {
         if e.slopes[0].abs() > 1.0 {
             return Ok(InnerEdge {
                 s: e.edge_s,
@@ -110,9 +125,12 @@ pub fn inner_edge(
             });
         }
     }
+    // The first readings after the step come from a spot partly over the hole, raised
+    // by glints off the wall; the flat's reading comes from beyond them.
     let flat: Vec<(f64, f64)> = s_win
         .iter()
         .zip(r_win)
+        .filter(|(s, _)| **s >= s_first + PARTIAL_SPOT_MM)
         .filter_map(|(s, r)| r.filter(|v| *v <= threshold_mm).map(|v| (*s, v)))
         .collect();
     if flat.len() < config.min_readings.max(3) {
@@ -130,6 +148,27 @@ pub fn inner_edge(
         sigma_s_mm: (s_first - s_before) / 12f64.sqrt(),
         method: EdgeMethod::Step,
     })
+}
+
+/// Whether a scan's flange moves towards the nominal axis (`frame`'s z through its
+/// origin): a scan back into the hole. The flange is offset from the spot by a few
+/// millimetres at most, much less than a scan's length.
+fn runs_inward(profile: &Profile, frame: &Pose) -> bool {
+    let axis = frame.rot * Vec3::z();
+    let off_axis = |p: &Pose| {
+        let v = p.trans - frame.trans;
+        (v - axis * v.dot(&axis)).norm()
+    };
+    // Judged between a quarter and three quarters of the travel: the ends may hold a
+    // reading or two from the approach.
+    let (Some(&s0), Some(&s1)) = (profile.s.first(), profile.s.last()) else {
+        return false;
+    };
+    let at = |f: f64| profile.pose_at_s(s0 + f * (s1 - s0));
+    match (at(0.25), at(0.75)) {
+        (Some(a), Some(b)) => off_axis(&b) < off_axis(&a),
+        _ => false,
+    }
 }
 
 /// The least-squares line through `(s, r)` evaluated at `s0`.
@@ -179,8 +218,15 @@ impl BliskRun {
     }
 
     fn end_scan(&mut self, ctx: &Ctx) -> Result<String, ErrorReply> {
+        let threshold = ctx.config.blisk_threshold_mm;
         let profile = scan_profile(ctx)?;
-        let edge = inner_edge(&profile, ctx.config, ctx.config.blisk_threshold_mm)?;
+        // A scan back from the flat into the hole is read from its far end.
+        let profile = if self.frame.is_some_and(|f| runs_inward(&profile, &f)) {
+            profile.mirrored()
+        } else {
+            profile
+        };
+        let edge = inner_edge(&profile, ctx.config, threshold)?;
         let Some(flange) = profile.pose_at_s(edge.s) else {
             return Err(not_enough("blisk scan: edge outside the sampled poses"));
         };
@@ -399,6 +445,61 @@ mod tests {
             })
             .collect();
         profile(s, r)
+    }
+
+    #[test]
+    fn a_scan_back_into_the_hole_is_read_mirrored_and_finds_the_same_wall() {
+        // The flange moves along x from 34 to 46 mm off a nominal axis at the origin (out)
+        // or back (in); the wall is at 40 mm.
+        let frame = Pose::new(Vec3::zeros(), crate::geometry::Rot::identity());
+        let mut out = step_scan(6.0);
+        for p in &mut out.poses {
+            p.trans.x += 34.0;
+        }
+        assert!(!runs_inward(&out, &frame));
+        let back = Profile {
+            s: out.s.iter().rev().map(|v| 12.0 - v).collect(),
+            r: out.r.iter().rev().copied().collect(),
+            poses: out.poses.iter().rev().copied().collect(),
+            ..out.clone()
+        };
+        assert!(runs_inward(&back, &frame));
+        let cfg = ProcedureConfig::default();
+        let mirrored = back.mirrored();
+        let e_out = inner_edge(&out, &cfg, 85.0).unwrap();
+        let e_back = inner_edge(&mirrored, &cfg, 85.0).unwrap();
+        let x_out = out.pose_at_s(e_out.s).unwrap().trans.x;
+        let x_back = mirrored.pose_at_s(e_back.s).unwrap().trans.x;
+        assert!((x_out - 40.0).abs() < 0.011, "{x_out}");
+        assert!((x_back - 40.0).abs() < 0.011, "{x_back}");
+        assert!(
+            inner_edge(&back, &cfg, 85.0).is_err() || {
+                let x = back
+                    .pose_at_s(inner_edge(&back, &cfg, 85.0).unwrap().s)
+                    .unwrap()
+                    .trans
+                    .x;
+                (x - 40.0).abs() > 1.0
+            },
+            "read unmirrored, the scan back does not find the wall"
+        );
+    }
+
+    #[test]
+    fn the_flat_level_at_a_step_skips_the_overhanging_spot() {
+        // Readings raised by 0.8 mm over the first 0.6 mm after the step (glints off the
+        // wall under a partly covered spot) must not lift the flat's level.
+        let mut p = step_scan(4.013);
+        for (s, r) in p.s.iter().zip(p.r.iter_mut()) {
+            if let Some(v) = r {
+                if *s < 4.013 + 0.6 {
+                    *v += 0.8;
+                }
+            }
+        }
+        let e = inner_edge(&p, &ProcedureConfig::default(), 85.0).unwrap();
+        assert_eq!(e.method, EdgeMethod::Step);
+        assert!((e.reading_mm - 80.004).abs() < 1e-3, "{e:?}");
     }
 
     #[test]

@@ -12,7 +12,7 @@ use crate::protocol::reply::ErrorReply;
 use crate::protocol::request::{Nominal, Step};
 use crate::record::Quality;
 use crate::sensor::{BeamState, EdgeEvent, LaserReading};
-use crate::solve::edge::{detect_edge, EdgeConfig, EdgeResult};
+use crate::solve::edge::{detect_edge, EdgeConfig, EdgeError, EdgeResult};
 use crate::solve::ushape::{self, LoopEdge, LoopResult, UshapeError};
 use crate::time::{from_ms, to_ms, Nanos};
 use serde_json::{json, Value};
@@ -143,6 +143,18 @@ impl Profile {
         ))
     }
 
+    /// The same scan seen from its far end: travel negated and the order reversed, so
+    /// that a detector expecting one direction can read a scan made the other way.
+    /// [`Self::pose_at_s`] of the mirror at `s` is the original's at `−s`.
+    pub fn mirrored(&self) -> Profile {
+        Profile {
+            s: self.s.iter().rev().map(|v| -v).collect(),
+            r: self.r.iter().rev().copied().collect(),
+            poses: self.poses.iter().rev().copied().collect(),
+            ..*self
+        }
+    }
+
     /// Readings with a distance.
     pub fn valid(&self) -> usize {
         self.r.iter().filter(|r| r.is_some()).count()
@@ -252,7 +264,7 @@ pub struct ScanEdge {
 pub fn scan_edge(ctx: &Ctx, max_reading_mm: Option<f64>) -> Result<ScanEdge, ErrorReply> {
     let profile = scan_profile(ctx)?;
     let cfg = edge_config(ctx.config, max_reading_mm);
-    let edge = detect_edge(&profile.s, &profile.r, &cfg)
+    let edge = detect_edge_either_way(&profile.s, &profile.r, &cfg)
         .map_err(|e| not_enough(format!("scan: {e}; redo the scan")))?;
     let Some(flange) = profile.pose_at_s(edge.edge_s) else {
         return Err(not_enough("scan: edge outside the sampled poses"));
@@ -261,6 +273,51 @@ pub fn scan_edge(ctx: &Ctx, max_reading_mm: Option<f64>) -> Result<ScanEdge, Err
         edge,
         flange,
         invalid: profile.invalid,
+    })
+}
+
+/// Valid readings averaged at each end of a profile to tell which way it runs.
+const END_READINGS: usize = 10;
+
+/// Whether the valid readings fall from the start of the profile to its end (a scan
+/// coming back from the far side of the edge), judged on the mean of
+/// [`END_READINGS`] at each end.
+fn readings_fall(r: &[Option<f64>]) -> bool {
+    let valid: Vec<f64> = r.iter().flatten().copied().collect();
+    let n = END_READINGS.min(valid.len() / 2);
+    if n == 0 {
+        return false;
+    }
+    let mean = |xs: &[f64]| xs.iter().sum::<f64>() / xs.len() as f64;
+    let (head, tail) = (&valid[..n], &valid[valid.len() - n..]);
+    mean(head) > mean(tail)
+}
+
+/// [`detect_edge`] for a scan in either direction. The detector expects the near face
+/// first (the readings rising across the edge, as on an outward scan); a profile whose
+/// readings fall is mirrored (`s → −s`, order reversed), searched, and the result mapped
+/// back to the scan's own travel and order.
+pub fn detect_edge_either_way(
+    s: &[f64],
+    r: &[Option<f64>],
+    cfg: &EdgeConfig,
+) -> Result<EdgeResult, EdgeError> {
+    if s.len() != r.len() || !readings_fall(r) {
+        return detect_edge(s, r, cfg);
+    }
+    let ms: Vec<f64> = s.iter().rev().map(|v| -v).collect();
+    let mr: Vec<Option<f64>> = r.iter().rev().copied().collect();
+    let e = detect_edge(&ms, &mr, cfg)?;
+    let last = s.len().saturating_sub(1);
+    Ok(EdgeResult {
+        edge_s: -e.edge_s,
+        edge_reading: e.edge_reading,
+        sigma_s: e.sigma_s,
+        slopes: [-e.slopes[1], -e.slopes[0]],
+        rms_mm: [e.rms_mm[1], e.rms_mm[0]],
+        n_fit: [e.n_fit[1], e.n_fit[0]],
+        run: (last.saturating_sub(e.run.1), last.saturating_sub(e.run.0)),
+        n_valid: e.n_valid,
     })
 }
 
@@ -519,6 +576,39 @@ pub fn finite_or(p: &Vec3, what: &str) -> Result<Vec3, ErrorReply> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// A flat at 80 mm up to `corner`, then a 45° bevel, then out of range.
+    fn bevel_profile(corner: f64) -> (Vec<f64>, Vec<Option<f64>>) {
+        let s: Vec<f64> = (0..400).map(|k| k as f64 * 0.03).collect();
+        let r = s
+            .iter()
+            .map(|v| match *v {
+                v if v < corner => Some(80.0 + 0.002 * v),
+                v if v < corner + 5.0 => Some(80.0 + 0.002 * corner + (v - corner)),
+                _ => None,
+            })
+            .collect();
+        (s, r)
+    }
+
+    #[test]
+    fn an_edge_is_found_at_the_same_place_scanned_either_way() {
+        let cfg = EdgeConfig::default();
+        let (s, r) = bevel_profile(4.31);
+        let out = detect_edge_either_way(&s, &r, &cfg).unwrap();
+        assert!((out.edge_s - 4.31).abs() < 0.01, "{out:?}");
+        // The same line scanned back: travel from the far end.
+        let end = s.last().copied().unwrap();
+        let back_s: Vec<f64> = s.iter().rev().map(|v| end - v).collect();
+        let back_r: Vec<Option<f64>> = r.iter().rev().copied().collect();
+        let back = detect_edge_either_way(&back_s, &back_r, &cfg).unwrap();
+        assert!((end - back.edge_s - 4.31).abs() < 0.01, "{back:?}");
+        assert!((back.edge_reading - out.edge_reading).abs() < 0.01);
+        assert!(
+            back.slopes[0] < -0.9 && back.slopes[1].abs() < 0.01,
+            "{back:?}"
+        );
+    }
     use crate::geometry::rot_from_euler_zyx_deg;
 
     #[test]

@@ -60,29 +60,25 @@ fn aim(g: &LaserGeom, beam: &Vec3) -> Rot {
     turn * g.home
 }
 
-/// One straight scan: approach, report on, `BEGIN SCAN`, move at scan speed, `END SCAN`.
-#[allow(clippy::too_many_arguments)]
-fn scan(
+/// One straight scan from target `a` to target `b` (declared constants): approach, report
+/// on, `BEGIN SCAN`, move at scan speed, `END SCAN`.
+fn scan_between(
     seq: &mut Sequence,
-    name: &str,
-    from: Vec3,
-    to: Vec3,
-    r: &Rot,
+    a: &str,
+    b: &str,
     index: usize,
     n: &SequenceNominal,
     store: Option<&str>,
 ) {
-    let a = seq.constant(&format!("{name}a"), arr(&from), quat(r));
-    let b = seq.constant(&format!("{name}b"), arr(&to), quat(r));
     // Reports run from before the approach until after the stop, so that every laser
     // reading of the scan lies inside the sampled span of flange poses.
     seq.push(Instr::Report(true));
-    seq.move_l(Place::at(&a), n.motion.transfer_speed_mm_s);
+    seq.move_l(Place::at(a), n.motion.transfer_speed_mm_s);
     seq.push(Instr::Wait {
         seconds: REPORT_MARGIN_S,
     });
     seq.request(format!("BEGIN SCAN {index}"));
-    seq.move_l(Place::at(&b), n.motion.scan_speed_mm_s);
+    seq.move_l(Place::at(b), n.motion.scan_speed_mm_s);
     seq.push(Instr::Wait {
         seconds: REPORT_MARGIN_S,
     });
@@ -94,8 +90,28 @@ fn scan(
     seq.push(Instr::Report(false));
 }
 
-/// Radial scans per laser-tool station, evenly spread round the edge: six edge points
-/// give the circle centre by least squares (√2 less noise than three, and a check).
+/// A scan out across the edge and straight back over the same line: any error of the
+/// time a reading is placed at moves the two edge points by the same amount in opposite
+/// directions, so their mean (and a circle through both) does not see it.
+#[allow(clippy::too_many_arguments)]
+fn scan_out_and_back(
+    seq: &mut Sequence,
+    name: &str,
+    from: Vec3,
+    to: Vec3,
+    r: &Rot,
+    index: usize,
+    n: &SequenceNominal,
+) {
+    let a = seq.constant(&format!("{name}a"), arr(&from), quat(r));
+    let b = seq.constant(&format!("{name}b"), arr(&to), quat(r));
+    scan_between(seq, &a, &b, index, n, None);
+    scan_between(seq, &b, &a, index + 1, n, None);
+}
+
+/// Radial lines per laser-tool station, evenly spread round the edge, each scanned out
+/// and back ([`scan_out_and_back`]): twelve edge points give the circle centre by least
+/// squares, free of the pose-timing error that one-way scans turn into a centre shift.
 const SCANS_PER_STATION: usize = 6;
 
 /// Stations 1 and 2 read this far below and above the stand-off: the beam direction is
@@ -103,7 +119,7 @@ const SCANS_PER_STATION: usize = 6;
 /// inside the CD33-85's 65–105 mm with 8 mm to spare.
 const DIRECTION_HALF_SPAN_MM: f64 = 12.0;
 
-/// laser-tool: S = 5 stations, [`SCANS_PER_STATION`] radial scans each across the
+/// laser-tool: S = 5 stations, [`SCANS_PER_STATION`] radial lines each across the
 /// cylinder's inner edge. Stations 1 and 2 share the home orientation at two heights
 /// (the beam direction, 4.3.1.2 step 5); stations 3–5 are tilted about three
 /// horizontal axes (step 6).
@@ -153,15 +169,14 @@ pub(super) fn laser_tool(n: &SequenceNominal) -> Result<Sequence, SequenceError>
             let spot_b = centre + radial * (radius + half);
             let from = flange_for_spot(&spot_a, *reading, r, &g.origin, &g.dir);
             let to = flange_for_spot(&spot_b, *reading, r, &g.origin, &g.dir);
-            scan(
+            scan_out_and_back(
                 &mut seq,
                 &format!("pS{station}{}", j + 1),
                 from,
                 to,
                 r,
-                j + 1,
+                2 * j + 1,
                 n,
-                None,
             );
         }
         seq.request_then("END STATION", "[");
@@ -285,8 +300,8 @@ fn nom_frame(frame: &crate::geometry::Pose) -> String {
     )
 }
 
-/// blisk: four radial scans from inside the hole outward across the inner edge, the beam
-/// along the blisk's axis.
+/// blisk: four radial lines across the inner edge, each scanned from inside the hole
+/// outward and back ([`scan_out_and_back`]), the beam along the blisk's axis.
 pub(super) fn blisk(n: &SequenceNominal) -> Result<Sequence, SequenceError> {
     let g = laser_geom(n)?;
     let frame = pose("blisk.frame", &n.blisk.frame)?;
@@ -310,16 +325,15 @@ pub(super) fn blisk(n: &SequenceNominal) -> Result<Sequence, SequenceError> {
         let spot_b = frame.trans + radial * (radius + half);
         let from = flange_for_spot(&spot_a, g.standoff - 5.0, &r, &g.origin, &g.dir);
         let to = flange_for_spot(&spot_b, g.standoff - 5.0, &r, &g.origin, &g.dir);
-        seq.say(format!("blisk: scan {} of 4", j + 1));
-        scan(
+        seq.say(format!("blisk: line {} of 4", j + 1));
+        scan_out_and_back(
             &mut seq,
             &format!("pB{}", j + 1),
             from,
             to,
             &r,
-            j + 1,
+            2 * j + 1,
             n,
-            None,
         );
     }
     seq.push(Instr::Finish {
