@@ -177,6 +177,10 @@ fn a_scan_that_misses_the_edge_is_432_and_can_be_redone() {
 /// blisk against the real `cellcal run` binary: lines over TCP on 127.0.0.1, laser
 /// frames through a pseudo-terminal, beam edges as the controller's `E` lines.
 #[test]
+#[cfg_attr(
+    debug_assertions,
+    ignore = "paced on the wall clock: needs an optimised build (cargo test --release)"
+)]
 fn blisk_frame_from_the_laser_physics_through_the_real_binary() {
     procedure_support::through_the_real_binary(blisk_frame_from_the_laser_physics);
 }

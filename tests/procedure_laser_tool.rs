@@ -292,6 +292,40 @@ fn three_plane_needs_a_known_laser_tool() {
 /// The same run against the real `cellcal run` binary: lines over TCP on 127.0.0.1, the
 /// readings through a pseudo-terminal as OPTEX frames, paced on the wall clock.
 #[test]
+#[cfg_attr(
+    debug_assertions,
+    ignore = "paced on the wall clock: needs an optimised build (cargo test --release)"
+)]
 fn laser_tool_then_three_plane_through_the_real_binary() {
     procedure_support::through_the_real_binary(laser_tool_round_trip_then_three_plane_uses_it);
+}
+
+/// A run its quality limits refuse is kept, with its figure, under the data dir's
+/// `refused/` for the operator, and never becomes a result.
+#[test]
+#[cfg_attr(
+    debug_assertions,
+    ignore = "paced on the wall clock: needs an optimised build (cargo test --release)"
+)]
+fn a_refused_run_leaves_its_figure_for_the_operator_through_the_real_binary() {
+    procedure_support::through_the_real_binary(|| {
+        let config = ProcedureConfig {
+            max_mean_mm: 1e-6,
+            ..ProcedureConfig::default()
+        };
+        let mut cell = Cell::new(config, 9);
+        let r = laser_tool_run(&mut cell, &Beam::truth());
+        assert!(r.starts_with("ERR 423 quality: mean"), "{r}");
+        assert!(cell.saved.is_empty());
+        let d = cell.daemon.as_ref().expect("the real binary");
+        assert!(d.files_under("results", ".json").is_empty());
+        let json = d.files_under("refused/laser1", ".json");
+        let svg = d.files_under("refused/laser1", ".svg");
+        assert_eq!((json.len(), svg.len()), (1, 1), "{json:?} {svg:?}");
+        let text = std::fs::read_to_string(&json[0]).expect("kept record");
+        assert!(text.contains("\"ok\": false") || text.contains("\"ok\":false"));
+        assert!(std::fs::read_to_string(&svg[0])
+            .expect("figure")
+            .starts_with("<svg"));
+    });
 }

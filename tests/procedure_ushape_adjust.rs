@@ -175,6 +175,10 @@ fn rounds_check_their_order() {
 /// ushape-adjust against the real `cellcal run` binary: lines over TCP on 127.0.0.1, laser
 /// frames through a pseudo-terminal, beam edges as the controller's `E` lines.
 #[test]
+#[cfg_attr(
+    debug_assertions,
+    ignore = "paced on the wall clock: needs an optimised build (cargo test --release)"
+)]
 fn the_offset_falls_round_by_round_to_the_real_one_through_the_real_binary() {
     procedure_support::through_the_real_binary(the_offset_falls_round_by_round_to_the_real_one);
 }

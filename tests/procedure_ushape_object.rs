@@ -214,6 +214,10 @@ fn order_count_and_refusals() {
 /// ushape-object (drill) against the real `cellcal run` binary: lines over TCP on 127.0.0.1, laser
 /// frames through a pseudo-terminal, beam edges as the controller's `E` lines.
 #[test]
+#[cfg_attr(
+    debug_assertions,
+    ignore = "paced on the wall clock: needs an optimised build (cargo test --release)"
+)]
 fn drill_tip_and_axis_from_the_beam_physics_through_the_real_binary() {
     procedure_support::through_the_real_binary(drill_tip_and_axis_from_the_beam_physics);
 }
@@ -221,6 +225,10 @@ fn drill_tip_and_axis_from_the_beam_physics_through_the_real_binary() {
 /// ushape-object, mirror case against the real `cellcal run` binary: lines over TCP on 127.0.0.1, laser
 /// frames through a pseudo-terminal, beam edges as the controller's `E` lines.
 #[test]
+#[cfg_attr(
+    debug_assertions,
+    ignore = "paced on the wall clock: needs an optimised build (cargo test --release)"
+)]
 fn fixed_rod_tip_and_axis_in_the_mirror_case_through_the_real_binary() {
     procedure_support::through_the_real_binary(fixed_rod_tip_and_axis_in_the_mirror_case);
 }

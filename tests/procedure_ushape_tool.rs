@@ -466,6 +466,10 @@ fn ushape_tool_from_the_beam_physics() {
 /// ushape-tool, from the beam physics against the real `cellcal run` binary: lines over TCP on 127.0.0.1, laser
 /// frames through a pseudo-terminal, beam edges as the controller's `E` lines.
 #[test]
+#[cfg_attr(
+    debug_assertions,
+    ignore = "paced on the wall clock: needs an optimised build (cargo test --release)"
+)]
 fn ushape_tool_from_the_beam_physics_through_the_real_binary() {
     procedure_support::through_the_real_binary(ushape_tool_from_the_beam_physics);
 }

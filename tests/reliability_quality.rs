@@ -5,7 +5,7 @@
 
 use cellcal::geometry::Pose;
 use cellcal::procedure::config::ProcedureConfig;
-use cellcal::procedure::engine::{Engine, Response};
+use cellcal::procedure::engine::{Effect, Engine, Response};
 use cellcal::solve::fourpoint::table5_poses;
 use cellcal::time::{Nanos, MS};
 
@@ -29,7 +29,10 @@ impl Session {
     fn send(&mut self, line: &str) -> String {
         self.now += 10 * MS;
         let Response { reply, effects } = self.engine.handle_line(self.now, line);
-        self.saved += effects.len();
+        self.saved += effects
+            .iter()
+            .filter(|e| matches!(e, Effect::Save(_)))
+            .count();
         reply
     }
 

@@ -38,6 +38,10 @@ use std::collections::{BTreeMap, HashMap, VecDeque};
 pub enum Effect {
     /// Persist a finished calibration (atomically) and make it the latest for its object.
     Save(Box<CalibrationRecord>),
+    /// Keep a run its quality limits refused, with its inputs and figure, so an operator
+    /// can see why. Never a result: `quality.ok` is false, and it is kept apart from the
+    /// results, where nothing reads it back.
+    KeepRefused(Box<CalibrationRecord>),
 }
 
 /// The engine's answer to one request.
@@ -632,7 +636,14 @@ impl Engine {
             Ok(q) => q,
             Err(e) => {
                 tracing::warn!(reason = %e.reason, "quality check failed: discarded");
-                return Err(e);
+                let mut refused = outcome.quality.clone();
+                refused.ok = false;
+                refused.reasons = vec![e.reason.clone()];
+                let record = self.record(&mut run, now, outcome, refused);
+                return Ok(Response {
+                    reply: e.line(),
+                    effects: vec![Effect::KeepRefused(Box::new(record))],
+                });
             }
         };
         tracing::info!(

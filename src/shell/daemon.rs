@@ -639,7 +639,23 @@ impl Session {
     async fn apply(&mut self, effect: Effect) -> Result<(), StorageError> {
         match effect {
             Effect::Save(record) => self.save(*record).await,
+            Effect::KeepRefused(record) => self.keep_refused(*record).await,
         }
+    }
+
+    /// Keeps a refused run for the operator; a failure to keep it is logged, never
+    /// fatal, since nothing depends on it.
+    async fn keep_refused(&mut self, mut record: CalibrationRecord) -> Result<(), StorageError> {
+        record.finished_at = wall_clock_rfc3339();
+        let shared = self.shared.clone();
+        let kept =
+            tokio::task::spawn_blocking(move || lock_storage(&shared).keep_refused(&record)).await;
+        match kept {
+            Ok(Ok(path)) => info!("refused run kept for inspection: {}", path.display()),
+            Ok(Err(e)) => warn!(error = %e, "refused run not kept"),
+            Err(e) => warn!(error = %e, "refused run not kept"),
+        }
+        Ok(())
     }
 
     async fn save(&mut self, mut record: CalibrationRecord) -> Result<(), StorageError> {

@@ -24,6 +24,8 @@ use std::sync::atomic::{AtomicU64, Ordering};
 pub const MAIN_TRANSLATIONS: [&str; 3] = ["tframe_trans", "uframe_trans", "crossing"];
 
 const LATEST: &str = "latest.json";
+/// Where refused runs are kept, beside `results/`.
+const REFUSED: &str = "refused";
 const TMP_PREFIX: &str = ".tmp-";
 
 /// Why storage failed.
@@ -283,6 +285,21 @@ impl Storage {
         Ok(saved)
     }
 
+    /// Keeps a refused run under `<data_dir>/refused/<object>/` with its figure, for the
+    /// operator; `results/` and `latest.json` are untouched and it is never loaded back.
+    pub fn keep_refused(&self, record: &CalibrationRecord) -> Result<PathBuf, StorageError> {
+        if !valid_object_name(&record.object) {
+            return Err(StorageError::BadObjectName(record.object.clone()));
+        }
+        let data_dir = self.root.parent().unwrap_or(&self.root);
+        let dir = data_dir.join(REFUSED).join(&record.object);
+        fs::create_dir_all(&dir).map_err(io_err("create dir", &dir))?;
+        let name = self.unused_name(&dir, record);
+        let path = write_json_atomic(&dir, &name, record)?;
+        crate::shell::figure::save_beside(&path, record);
+        Ok(path)
+    }
+
     fn unused_name(&self, dir: &Path, record: &CalibrationRecord) -> String {
         let base = format!(
             "{}-{}",
@@ -341,6 +358,26 @@ mod tests {
             drift_limit_mm: 0.1,
             keep_history: 0,
         }
+    }
+
+    #[test]
+    fn a_refused_run_is_kept_apart_and_never_loaded_as_a_result() {
+        let dir = tempfile::tempdir().unwrap();
+        let mut s = Storage::open(dir.path(), cfg()).unwrap();
+        s.save(record("laser", 1, "[1,2,3]")).unwrap();
+        let mut bad = record("laser", 2, "[9,9,9]");
+        bad.quality.ok = false;
+        let kept = s.keep_refused(&bad).unwrap();
+        assert!(
+            kept.starts_with(dir.path().join("refused/laser")),
+            "{kept:?}"
+        );
+        let back: CalibrationRecord =
+            serde_json::from_str(&fs::read_to_string(&kept).unwrap()).unwrap();
+        assert!(!back.quality.ok);
+        let reopened = Storage::open(dir.path(), cfg()).unwrap();
+        assert_eq!(reopened.latest("laser").unwrap().run_id, 1);
+        assert_eq!(s.latest("laser").unwrap().run_id, 1);
     }
 
     #[test]

@@ -187,6 +187,14 @@ impl RealDaemon {
         found
     }
 
+    /// Files under `<data dir>/<sub>` whose names end in `suffix`.
+    pub fn files_under(&self, sub: &str, suffix: &str) -> Vec<PathBuf> {
+        all_files(&self.data_dir.join(sub))
+            .into_iter()
+            .filter(|p| p.to_string_lossy().ends_with(suffix))
+            .collect()
+    }
+
     /// The daemon's stderr so far (for a failing assertion's message).
     pub fn log_so_far(&self) -> Vec<String> {
         self.log.try_iter().collect()
@@ -367,6 +375,14 @@ fn store(data_dir: &Path, known: &[CalibrationRecord]) {
 }
 
 fn record_files(dir: &Path) -> Vec<PathBuf> {
+    all_files(&dir.join("results"))
+        .into_iter()
+        .filter(|p| p.extension().is_some_and(|x| x == "json"))
+        .filter(|p| p.file_name().is_some_and(|n| n != "latest.json"))
+        .collect()
+}
+
+fn all_files(dir: &Path) -> Vec<PathBuf> {
     let mut out = Vec::new();
     let mut stack = vec![dir.to_path_buf()];
     while let Some(d) = stack.pop() {
@@ -377,9 +393,7 @@ fn record_files(dir: &Path) -> Vec<PathBuf> {
             let p = e.path();
             if p.is_dir() {
                 stack.push(p);
-            } else if p.extension().is_some_and(|x| x == "json")
-                && p.file_name().is_some_and(|n| n != "latest.json")
-            {
+            } else {
                 out.push(p);
             }
         }

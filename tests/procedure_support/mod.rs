@@ -99,8 +99,9 @@ impl Cell {
             "{reply}"
         );
         for e in effects {
-            let Effect::Save(r) = e;
-            self.saved.push(*r);
+            if let Effect::Save(r) = e {
+                self.saved.push(*r);
+            }
         }
         reply
     }
