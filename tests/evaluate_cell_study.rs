@@ -68,9 +68,19 @@ fn precision_moves_the_tool_and_reads_the_indicator() {
         "precision",
         "--trials",
         "2",
+        "--loop-speed",
+        "300",
+        "--no-latency-compensation",
         "--json",
     ]);
     assert_eq!(v["study"], "precision");
+    assert_eq!(v["loop_speed_mm_s"], 300.0);
+    assert_eq!(v["latency_compensation"], false);
+    // A run at 300 mm/s takes longer than the sequences' 400 mm/s would.
+    assert!(
+        v["duration_mean_s"].as_f64().is_some_and(|d| d > 16.6),
+        "{v}"
+    );
     let trials = v["trials"].as_array().expect("trials");
     assert_eq!(trials.len(), 2);
     for t in trials {
@@ -100,6 +110,22 @@ fn one_trial_is_a_usage_error() {
         .expect("runs");
     assert_eq!(out.status.code(), Some(64));
     assert!(String::from_utf8_lossy(&out.stderr).contains("--trials"));
+}
+
+#[test]
+fn a_loop_speed_that_is_not_a_speed_is_a_usage_error() {
+    let out = cellcal()
+        .args([
+            "evaluate",
+            "ushape-tool",
+            "--study",
+            "precision",
+            "--loop-speed=0",
+        ])
+        .output()
+        .expect("runs");
+    assert_eq!(out.status.code(), Some(64));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("--loop-speed"));
 }
 
 #[test]

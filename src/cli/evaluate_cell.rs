@@ -71,6 +71,10 @@ pub struct EvalCellArgs {
     /// Do not tell the daemon the sensor latencies and the link delay.
     #[arg(long)]
     pub no_latency_compensation: bool,
+    /// U-tool loop speed of the repeatability and precision trials, mm/s (default: the
+    /// sequences' own); run the study once per speed to compare speeds.
+    #[arg(long)]
+    pub loop_speed: Option<f64>,
     /// Print one JSON object.
     #[arg(long)]
     pub json: bool,
@@ -298,6 +302,10 @@ pub struct StudyResult {
     pub spread_error: Option<String>,
     /// The mean duration of the good trials, s.
     pub duration_mean_s: Option<f64>,
+    /// Whether the daemon was told the sensor latencies and the link delay.
+    pub latency_compensation: bool,
+    /// The U-tool loop speed, mm/s, when it was not the sequences' own.
+    pub loop_speed_mm_s: Option<f64>,
 }
 
 /// The noise seed of `trial` in a study of cell `seed`: far from the cell seeds the
@@ -314,12 +322,19 @@ fn trial_seed(seed: u64, study: StudyKind, trial: u64) -> u64 {
 
 /// The options of one trial: repeatability varies only the noise; precision also moves
 /// what the procedure calibrates.
+/// How every trial of a study runs the cell.
+#[derive(Debug, Clone, Copy)]
+struct TrialSetup {
+    compensate: bool,
+    loop_speed_mm_s: Option<f64>,
+}
+
 fn trial_options(
     p: Procedure,
     kind: StudyKind,
     seed: u64,
     trial: u64,
-    compensate: bool,
+    setup: TrialSetup,
 ) -> CellOptions {
     let s = trial_seed(seed, kind, trial);
     CellOptions {
@@ -329,7 +344,8 @@ fn trial_options(
             seed: s,
             moved: cell_study::moved_by(p),
         }),
-        latency_compensation: compensate,
+        latency_compensation: setup.compensate,
+        loop_speed_mm_s: setup.loop_speed_mm_s,
         ..CellOptions::default()
     }
 }
@@ -378,8 +394,8 @@ fn deviation(p: Procedure, opts: &CellOptions, trial: u64, calibrated: &Pose) ->
 }
 
 /// Runs one trial; a refusal or a cell error is a failed trial, not an error.
-fn run_trial(p: Procedure, kind: StudyKind, seed: u64, index: u64, compensate: bool) -> Trial {
-    let opts = trial_options(p, kind, seed, index, compensate);
+fn run_trial(p: Procedure, kind: StudyKind, seed: u64, index: u64, setup: TrialSetup) -> Trial {
+    let opts = trial_options(p, kind, seed, index, setup);
     let mut trial = Trial {
         index,
         noise_seed: opts.noise(),
@@ -425,7 +441,13 @@ fn run_trial(p: Procedure, kind: StudyKind, seed: u64, index: u64, compensate: b
 }
 
 /// The spread of the good trials and the mean duration.
-fn summarise(p: Procedure, kind: StudyKind, seed: u64, trials: Vec<Trial>) -> StudyResult {
+fn summarise(
+    p: Procedure,
+    kind: StudyKind,
+    seed: u64,
+    setup: TrialSetup,
+    trials: Vec<Trial>,
+) -> StudyResult {
     let good: Vec<&Trial> = trials.iter().filter(|t| t.ok).collect();
     let points: Vec<Vec3> = good
         .iter()
@@ -459,6 +481,8 @@ fn summarise(p: Procedure, kind: StudyKind, seed: u64, trials: Vec<Trial>) -> St
         spread,
         spread_error,
         duration_mean_s,
+        latency_compensation: setup.compensate,
+        loop_speed_mm_s: setup.loop_speed_mm_s,
     }
 }
 
@@ -474,7 +498,15 @@ pub fn run_study(
             "--trials must be at least 2 (a standard deviation), got {n}"
         )));
     }
-    let compensate = !args.no_latency_compensation;
+    if args.loop_speed.is_some_and(|v| !(v.is_finite() && v > 0.0)) {
+        return Err(CliError::Usage(
+            "--loop-speed must be a positive speed in mm/s".into(),
+        ));
+    }
+    let setup = TrialSetup {
+        compensate: !args.no_latency_compensation,
+        loop_speed_mm_s: args.loop_speed,
+    };
     let next = std::sync::atomic::AtomicU64::new(0);
     let worker = || {
         let mut done = Vec::new();
@@ -483,7 +515,7 @@ pub fn run_study(
             if i >= n {
                 return done;
             }
-            done.push(run_trial(p, kind, args.seed, i, compensate));
+            done.push(run_trial(p, kind, args.seed, i, setup));
         }
     };
     let mut trials: Vec<Trial> = std::thread::scope(|scope| {
@@ -502,7 +534,7 @@ pub fn run_study(
     .flatten()
     .collect();
     trials.sort_by_key(|t| t.index);
-    Ok(summarise(p, kind, args.seed, trials))
+    Ok(summarise(p, kind, args.seed, setup, trials))
 }
 
 fn um(v: f64) -> String {
@@ -511,8 +543,13 @@ fn um(v: f64) -> String {
 
 /// The study's trials and summary as text.
 pub fn study_text(s: &StudyResult) -> String {
+    let speed = s
+        .loop_speed_mm_s
+        .map(|v| format!(", loops at {v} mm/s"))
+        .unwrap_or_default();
+    let compensation = if s.latency_compensation { "on" } else { "off" };
     let mut out = format!(
-        "{} {:?}, cell seed {}: {} trials, {} failed ({} of them cell errors)\n",
+        "{} {:?}, cell seed {}{speed}, latency compensation {compensation}: {} trials, {} failed ({} of them cell errors)\n",
         s.procedure,
         s.study,
         s.cell_seed,
