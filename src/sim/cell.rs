@@ -715,7 +715,7 @@ async fn wait_for(done: impl Fn() -> bool, what: &str) -> Result<(), CellError> 
             return Err(CellError::Stalled { what: what.into() });
         }
         spins += 1;
-        if spins < 200 {
+        if spins < 20_000 {
             tokio::task::yield_now().await;
         } else {
             tokio::time::sleep(Duration::from_micros(50)).await;
