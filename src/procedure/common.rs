@@ -941,17 +941,21 @@ mod tests {
 
     fn record_window(delay_s: f64, turn: f64) -> (LoopRecord, Vec3) {
         let (track, edges, cross) = loop_window_turning(delay_s, turn);
+        (record_edges(&track, &edges), cross)
+    }
+
+    fn record_edges(track: &Aligner, edges: &[EdgeEvent]) -> LoopRecord {
         let config = ProcedureConfig::default();
         let ctx = Ctx {
             now: from_ms(3000.0),
             since: 0,
-            track: &track,
+            track,
             laser: &[],
-            edges: &edges,
+            edges,
             edges_lost: false,
             config: &config,
         };
-        (record_loop(&ctx).unwrap(), cross)
+        record_loop(&ctx).unwrap()
     }
 
     #[test]
@@ -988,17 +992,7 @@ mod tests {
         for e in &mut edges {
             e.stamp += from_ms(40.0);
         }
-        let config = ProcedureConfig::default();
-        let ctx = Ctx {
-            now: from_ms(3000.0),
-            since: 0,
-            track: &track,
-            laser: &[],
-            edges: &edges,
-            edges_lost: false,
-            config: &config,
-        };
-        let b = record_loop(&ctx).unwrap();
+        let b = record_edges(&track, &edges);
         let e = delay_from_opposite_loops(&a, &b).unwrap_err();
         assert_eq!(e.code, 432, "{e:?}");
     }
