@@ -88,6 +88,30 @@ pub trait Procedure: std::fmt::Debug + Send {
 }
 
 /// `ERR 409`.
+/// Where a U-tool procedure (tool, object) is: between steps, or inside a loop or a tip.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Phase {
+    /// No motion phase open.
+    Between,
+    /// Inside `BEGIN LOOP` … `END LOOP`.
+    Loop,
+    /// Inside `BEGIN TIP` … `END TIP`.
+    Tip,
+}
+
+/// The phase an `END <step>` closes: `Loop` or `Tip` when it matches the open one, else
+/// `ERR 409` naming the step expected (`expected`).
+pub fn end_in_phase(step: Step, phase: Phase, expected: &str) -> Result<Phase, ErrorReply> {
+    match (step, phase) {
+        (Step::Loop, Phase::Loop) => Ok(Phase::Loop),
+        (Step::Tip, Phase::Tip) => Ok(Phase::Tip),
+        (s, _) => Err(out_of_order(format!(
+            "END {} does not fit {expected}",
+            s.name()
+        ))),
+    }
+}
+
 pub fn out_of_order(reason: impl Into<String>) -> ErrorReply {
     ErrorReply::new(409, reason)
 }
@@ -956,6 +980,24 @@ mod tests {
             config: &config,
         };
         record_loop(&ctx).unwrap()
+    }
+
+    #[test]
+    fn end_closes_only_the_open_phase() {
+        assert_eq!(
+            end_in_phase(Step::Loop, Phase::Loop, "LOOP"),
+            Ok(Phase::Loop)
+        );
+        assert_eq!(end_in_phase(Step::Tip, Phase::Tip, "TIP"), Ok(Phase::Tip));
+        for (step, phase) in [
+            (Step::Tip, Phase::Loop),
+            (Step::Loop, Phase::Tip),
+            (Step::Loop, Phase::Between),
+        ] {
+            let e = end_in_phase(step, phase, "READY").unwrap_err();
+            assert_eq!(e.code, 409, "{e:?}");
+            assert!(e.reason.ends_with("does not fit READY"), "{e:?}");
+        }
     }
 
     #[test]

@@ -30,8 +30,8 @@
 //! Pure state machine: the data arrive in each call's [`Ctx`]; no I/O, no clock.
 
 use super::common::{
-    fit_delay, jv, last_clear_delayed, not_enough, orientation_putting, out_of_order, record_loop,
-    refused, Ctx, LoopFix, LoopRecord, Outcome, PairDelay, Procedure,
+    end_in_phase, fit_delay, jv, last_clear_delayed, not_enough, orientation_putting, out_of_order,
+    record_loop, refused, Ctx, LoopFix, LoopRecord, Outcome, PairDelay, Phase, Procedure,
 };
 use super::config::ProcedureConfig;
 use crate::geometry::{angle_between_deg, rot_with_z_along, Pose, Rot, Vec3};
@@ -53,13 +53,6 @@ pub const SAME_ORIENTATION_DEG: f64 = 0.05;
 pub const MAX_TIP_MOTION_DEG: f64 = 25.0;
 /// The clear point may be this far from the axis line, mm.
 pub const MAX_TIP_LATERAL_MM: f64 = 1.0;
-
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-enum Phase {
-    Between,
-    Loop,
-    Tip,
-}
 
 /// The axis from loops 1 and 2.
 #[derive(Debug, Clone, Copy)]
@@ -467,16 +460,10 @@ impl Procedure for UshapeObjectRun {
     }
 
     fn end(&mut self, step: Step, ctx: &Ctx) -> Result<String, ErrorReply> {
-        let r = match (step, self.phase) {
-            (Step::Loop, Phase::Loop) => self.end_loop(ctx),
-            (Step::Tip, Phase::Tip) => self.end_tip(ctx),
-            (s, _) => {
-                return Err(out_of_order(format!(
-                    "END {} does not fit {}",
-                    s.name(),
-                    self.step_name()
-                )))
-            }
+        let name = self.step_name();
+        let r = match end_in_phase(step, self.phase, name)? {
+            Phase::Loop => self.end_loop(ctx),
+            _ => self.end_tip(ctx),
         };
         self.phase = Phase::Between;
         r

@@ -16,8 +16,8 @@
 //! Pure state machine: the data arrive in each call's [`Ctx`].
 
 use super::common::{
-    delay_from_opposite_loops, jv, last_clear_delayed, not_enough, out_of_order, record_loop,
-    refused, Ctx, LoopFix, LoopRecord, Outcome, PairDelay, Procedure,
+    delay_from_opposite_loops, end_in_phase, jv, last_clear_delayed, not_enough, out_of_order,
+    record_loop, refused, Ctx, LoopFix, LoopRecord, Outcome, PairDelay, Phase, Procedure,
 };
 use super::config::ProcedureConfig;
 use crate::geometry::{rot_with_z_along, Pose, Vec3};
@@ -96,13 +96,6 @@ struct TipRec {
 
 /// An aim loop's orientation must match its tip's within this (degrees).
 const AIM_ROT_TOL_DEG: f64 = 0.5;
-
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-enum Phase {
-    Between,
-    Loop,
-    Tip,
-}
 
 /// The rod axis found by loops 2 and 3.
 #[derive(Debug, Clone, Copy)]
@@ -434,16 +427,10 @@ impl Procedure for UshapeToolRun {
     }
 
     fn end(&mut self, step: Step, ctx: &Ctx) -> Result<String, ErrorReply> {
-        let r = match (step, self.phase) {
-            (Step::Loop, Phase::Loop) => self.end_loop(ctx),
-            (Step::Tip, Phase::Tip) => self.end_tip(ctx),
-            (s, _) => {
-                return Err(out_of_order(format!(
-                    "END {} does not fit {}",
-                    s.name(),
-                    self.step_name()
-                )))
-            }
+        let name = self.step_name();
+        let r = match end_in_phase(step, self.phase, name)? {
+            Phase::Loop => self.end_loop(ctx),
+            _ => self.end_tip(ctx),
         };
         self.phase = Phase::Between;
         r
