@@ -3,8 +3,9 @@
 //!
 //! Each `END SCAN` finds the inner edge in the scan's profile by the two-line least
 //! squares of 4.3.1.3 ([`crate::solve::edge`]) and answers the flange position there;
-//! `END STATION` fits the circle through its three edge positions
-//! ([`crate::solve::circle`]); `FINISH` hands the stations to
+//! `END STATION` fits the circle through its edge positions
+//! ([`crate::solve::circle`]), leaving out an edge that lies far off it (at most a
+//! quarter of them); `FINISH` hands the stations to
 //! [`crate::solve::laser_beam::solve_laser_tool`]: the beam direction from the stations of
 //! one orientation at two heights (`c₁ − c₂ = −(L₁ − L₂) R d`, with its scale check) and
 //! the tool point from the four-point solve over all stations, each centre moved to the
@@ -46,6 +47,8 @@ struct ScanFix {
 struct Station {
     scans: Vec<ScanFix>,
     circle: Option<Circle3>,
+    /// Scans left out of the circle as outliers.
+    dropped: Vec<usize>,
 }
 
 impl Station {
@@ -134,13 +137,16 @@ impl LaserToolRun {
             )));
         }
         let pts: Vec<Vec3> = station.scans.iter().map(|s| s.flange.trans).collect();
-        let circle = fit_circle(&pts).map_err(|e| refused(format!("station: {e}; redo it")))?;
+        let (circle, dropped) =
+            robust_station_circle(&pts).map_err(|e| refused(format!("station: {e}; redo it")))?;
+        station.dropped = dropped;
         let spread = reading_spread(station);
         tracing::info!(
             step = "station",
             radius_mm = circle.radius,
             reading_mm = station.reading(),
             reading_spread_mm = spread,
+            outliers = ?station.dropped,
             "station centre"
         );
         station.circle = Some(circle);
@@ -226,6 +232,55 @@ impl LaserToolRun {
     }
 }
 
+/// An edge point is an outlier when it lies this many robust σ (1.4826 × the median
+/// absolute residual) off the station's circle...
+const OUTLIER_SIGMAS: f64 = 4.0;
+/// ... and at least this far, mm: the 0.02 mm robot and 0.01 mm laser put a sound point
+/// within a few hundredths of the circle.
+const OUTLIER_FLOOR_MM: f64 = 0.06;
+
+/// A point's distance from a circle in 3-D, mm.
+fn circle_residual(c: &Circle3, p: &Vec3) -> f64 {
+    let w = p - c.center;
+    let along = w.dot(&c.normal);
+    let radial = (w - c.normal * along).norm() - c.radius;
+    radial.hypot(along)
+}
+
+/// The station's circle through its edge points, with at most one point in four
+/// dropped as outliers (worst first, each beyond [`OUTLIER_SIGMAS`] robust σ and
+/// [`OUTLIER_FLOOR_MM`]): a single edge thrown off by a glint on the bevel would move
+/// the centre by a twelfth of its error. Returns the circle and the dropped scans'
+/// indices.
+fn robust_station_circle(
+    pts: &[Vec3],
+) -> Result<(Circle3, Vec<usize>), crate::solve::circle::CircleError> {
+    let mut keep: Vec<usize> = (0..pts.len()).collect();
+    let mut circle = fit_circle(pts)?;
+    let mut dropped = Vec::new();
+    while dropped.len() < pts.len() / 4 && keep.len() > MIN_SCANS_PER_STATION {
+        let res: Vec<(usize, f64)> = keep
+            .iter()
+            .filter_map(|&i| pts.get(i).map(|p| (i, circle_residual(&circle, p))))
+            .collect();
+        let mut abs: Vec<f64> = res.iter().map(|r| r.1).collect();
+        abs.sort_by(f64::total_cmp);
+        let median = abs.get(abs.len() / 2).copied().unwrap_or(0.0);
+        let limit = (OUTLIER_SIGMAS * 1.4826 * median).max(OUTLIER_FLOOR_MM);
+        let Some(&(worst, r)) = res.iter().max_by(|a, b| a.1.total_cmp(&b.1)) else {
+            break;
+        };
+        if !(r > limit) {
+            break;
+        }
+        keep.retain(|&i| i != worst);
+        let subset: Vec<Vec3> = keep.iter().filter_map(|&i| pts.get(i).copied()).collect();
+        circle = fit_circle(&subset)?;
+        dropped.push(worst);
+    }
+    Ok((circle, dropped))
+}
+
 fn reading_spread(st: &Station) -> f64 {
     let (lo, hi) = st
         .scans
@@ -275,6 +330,7 @@ impl Procedure for LaserToolRun {
                 self.stations.push(Station {
                     scans: vec![],
                     circle: None,
+                    dropped: vec![],
                 });
                 self.phase = Phase::Station;
                 Ok(())
@@ -330,10 +386,12 @@ impl Procedure for LaserToolRun {
             .map(|st| {
                 json!({
                     "centre": st.circle.map(|c| jv(&c.center)),
+                    "rot": st.rot().map(|r| Pose::new(Vec3::zeros(), r).quat_abb()),
                     "radius_mm": st.circle.map(|c| c.radius),
                     "circle_rms_mm": st.circle.map(|c| c.rms_mm),
                     "reading_mm": st.reading(),
                     "reading_spread_mm": reading_spread(st),
+                    "outlier_scans": st.dropped.iter().map(|i| i + 1).collect::<Vec<_>>(),
                     "scans": st.scans.iter().map(|s| json!({
                         "flange": jv(&s.flange.trans),
                         "reading_mm": s.reading,
@@ -355,5 +413,60 @@ fn phase_word(p: Phase) -> &'static str {
         Phase::Between => "the wait between stations",
         Phase::Station => "an open station",
         Phase::Scan => "an open scan",
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Twelve edge points on a horizontal r = 20 circle about (800, −200, 300), each
+    /// moved radially by `noise[k]`.
+    fn ring(noise: &[f64; 12]) -> Vec<Vec3> {
+        let c = Vec3::new(800.0, -200.0, 300.0);
+        noise
+            .iter()
+            .enumerate()
+            .map(|(k, e)| {
+                let a = (30.0 * k as f64).to_radians();
+                c + Vec3::new(a.cos(), a.sin(), 0.0) * (20.0 + e)
+            })
+            .collect()
+    }
+
+    const NOISE: [f64; 12] = [
+        0.01, -0.012, 0.004, 0.008, -0.015, 0.0, 0.011, -0.006, 0.003, -0.009, 0.014, -0.002,
+    ];
+
+    #[test]
+    fn a_sound_station_keeps_every_point() {
+        let (c, dropped) = robust_station_circle(&ring(&NOISE)).expect("fits");
+        assert!(dropped.is_empty(), "{dropped:?}");
+        assert!((c.center - Vec3::new(800.0, -200.0, 300.0)).norm() < 0.01);
+    }
+
+    #[test]
+    fn one_thrown_edge_is_left_out_of_the_circle() {
+        let mut noise = NOISE;
+        noise[3] = 0.25;
+        let pts = ring(&noise);
+        let plain = fit_circle(&pts).expect("fits");
+        let (c, dropped) = robust_station_circle(&pts).expect("fits");
+        assert_eq!(dropped, vec![3]);
+        let truth = Vec3::new(800.0, -200.0, 300.0);
+        assert!((c.center - truth).norm() < 0.01, "{:?}", c.center);
+        assert!(
+            (plain.center - truth).norm() > 0.03,
+            "the outlier must matter"
+        );
+    }
+
+    #[test]
+    fn no_more_than_a_quarter_is_dropped() {
+        let noise = [
+            0.3, -0.3, 0.25, -0.28, 0.31, -0.27, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0,
+        ];
+        let (_, dropped) = robust_station_circle(&ring(&noise)).expect("fits");
+        assert!(dropped.len() <= 3, "{dropped:?}");
     }
 }
