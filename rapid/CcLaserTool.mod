@@ -4,7 +4,7 @@ MODULE CcLaserTool
   ! Needs CellcalComm.mod. Run: CcRun from the main routine.
   ! A result is written only after FINISH answered OK DONE (quality met).
   PERS tooldata tCcLaser := [TRUE,[[0,0,0],[1,0,0,0]],[1,[0,0,1],[1,0,0,0],0,0,0]];
-  CONST speeddata vCc60 := [60,500,5000,1000];
+  CONST speeddata vCc40 := [40,500,5000,1000];
   CONST speeddata vCc500 := [500,500,5000,1000];
   CONST robtarget pS11a := [[712.124,57,443],[0,1,0,0],[0,0,0,0],[9E9,9E9,9E9,9E9,9E9,9E9]];
   CONST robtarget pS11b := [[722.517,63,443],[0,1,0,0],[0,0,0,0],[9E9,9E9,9E9,9E9,9E9,9E9]];
@@ -78,7 +78,7 @@ MODULE CcLaserTool
     MoveL pS11a, vCc500, fine, tool0 \WObj:=wobj0;
     WaitTime 0.06;
     CcRequest "BEGIN SCAN 1", "OK";
-    MoveL pS11b, vCc60, fine, tool0 \WObj:=wobj0;
+    MoveL pS11b, vCc40, fine, tool0 \WObj:=wobj0;
     WaitTime 0.06;
     CcPoseNow;
     CcRequest "END SCAN", "OK [";
@@ -87,7 +87,7 @@ MODULE CcLaserTool
     MoveL pS11b, vCc500, fine, tool0 \WObj:=wobj0;
     WaitTime 0.06;
     CcRequest "BEGIN SCAN 2", "OK";
-    MoveL pS11a, vCc60, fine, tool0 \WObj:=wobj0;
+    MoveL pS11a, vCc40, fine, tool0 \WObj:=wobj0;
     WaitTime 0.06;
     CcPoseNow;
     CcRequest "END SCAN", "OK [";
@@ -96,7 +96,7 @@ MODULE CcLaserTool
     MoveL pS12a, vCc500, fine, tool0 \WObj:=wobj0;
     WaitTime 0.06;
     CcRequest "BEGIN SCAN 3", "OK";
-    MoveL pS12b, vCc60, fine, tool0 \WObj:=wobj0;
+    MoveL pS12b, vCc40, fine, tool0 \WObj:=wobj0;
     WaitTime 0.06;
     CcPoseNow;
     CcRequest "END SCAN", "OK [";
@@ -105,7 +105,7 @@ MODULE CcLaserTool
     MoveL pS12b, vCc500, fine, tool0 \WObj:=wobj0;
     WaitTime 0.06;
     CcRequest "BEGIN SCAN 4", "OK";
-    MoveL pS12a, vCc60, fine, tool0 \WObj:=wobj0;
+    MoveL pS12a, vCc40, fine, tool0 \WObj:=wobj0;
     WaitTime 0.06;
     CcPoseNow;
     CcRequest "END SCAN", "OK [";
@@ -114,7 +114,7 @@ MODULE CcLaserTool
     MoveL pS13a, vCc500, fine, tool0 \WObj:=wobj0;
     WaitTime 0.06;
     CcRequest "BEGIN SCAN 5", "OK";
-    MoveL pS13b, vCc60, fine, tool0 \WObj:=wobj0;
+    MoveL pS13b, vCc40, fine, tool0 \WObj:=wobj0;
     WaitTime 0.06;
     CcPoseNow;
     CcRequest "END SCAN", "OK [";
@@ -123,7 +123,7 @@ MODULE CcLaserTool
     MoveL pS13b, vCc500, fine, tool0 \WObj:=wobj0;
     WaitTime 0.06;
     CcRequest "BEGIN SCAN 6", "OK";
-    MoveL pS13a, vCc60, fine, tool0 \WObj:=wobj0;
+    MoveL pS13a, vCc40, fine, tool0 \WObj:=wobj0;
     WaitTime 0.06;
     CcPoseNow;
     CcRequest "END SCAN", "OK [";
@@ -132,7 +132,7 @@ MODULE CcLaserTool
     MoveL pS14a, vCc500, fine, tool0 \WObj:=wobj0;
     WaitTime 0.06;
     CcRequest "BEGIN SCAN 7", "OK";
-    MoveL pS14b, vCc60, fine, tool0 \WObj:=wobj0;
+    MoveL pS14b, vCc40, fine, tool0 \WObj:=wobj0;
     WaitTime 0.06;
     CcPoseNow;
     CcRequest "END SCAN", "OK [";
@@ -141,7 +141,7 @@ MODULE CcLaserTool
     MoveL pS14b, vCc500, fine, tool0 \WObj:=wobj0;
     WaitTime 0.06;
     CcRequest "BEGIN SCAN 8", "OK";
-    MoveL pS14a, vCc60, fine, tool0 \WObj:=wobj0;
+    MoveL pS14a, vCc40, fine, tool0 \WObj:=wobj0;
     WaitTime 0.06;
     CcPoseNow;
     CcRequest "END SCAN", "OK [";
@@ -150,7 +150,7 @@ MODULE CcLaserTool
     MoveL pS15a, vCc500, fine, tool0 \WObj:=wobj0;
     WaitTime 0.06;
     CcRequest "BEGIN SCAN 9", "OK";
-    MoveL pS15b, vCc60, fine, tool0 \WObj:=wobj0;
+    MoveL pS15b, vCc40, fine, tool0 \WObj:=wobj0;
     WaitTime 0.06;
     CcPoseNow;
     CcRequest "END SCAN", "OK [";
@@ -159,7 +159,7 @@ MODULE CcLaserTool
     MoveL pS15b, vCc500, fine, tool0 \WObj:=wobj0;
     WaitTime 0.06;
     CcRequest "BEGIN SCAN 10", "OK";
-    MoveL pS15a, vCc60, fine, tool0 \WObj:=wobj0;
+    MoveL pS15a, vCc40, fine, tool0 \WObj:=wobj0;
     WaitTime 0.06;
     CcPoseNow;
     CcRequest "END SCAN", "OK [";
@@ -168,7 +168,7 @@ MODULE CcLaserTool
     MoveL pS16a, vCc500, fine, tool0 \WObj:=wobj0;
     WaitTime 0.06;
     CcRequest "BEGIN SCAN 11", "OK";
-    MoveL pS16b, vCc60, fine, tool0 \WObj:=wobj0;
+    MoveL pS16b, vCc40, fine, tool0 \WObj:=wobj0;
     WaitTime 0.06;
     CcPoseNow;
     CcRequest "END SCAN", "OK [";
@@ -177,7 +177,7 @@ MODULE CcLaserTool
     MoveL pS16b, vCc500, fine, tool0 \WObj:=wobj0;
     WaitTime 0.06;
     CcRequest "BEGIN SCAN 12", "OK";
-    MoveL pS16a, vCc60, fine, tool0 \WObj:=wobj0;
+    MoveL pS16a, vCc40, fine, tool0 \WObj:=wobj0;
     WaitTime 0.06;
     CcPoseNow;
     CcRequest "END SCAN", "OK [";
@@ -189,7 +189,7 @@ MODULE CcLaserTool
     MoveL pS21a, vCc500, fine, tool0 \WObj:=wobj0;
     WaitTime 0.06;
     CcRequest "BEGIN SCAN 1", "OK";
-    MoveL pS21b, vCc60, fine, tool0 \WObj:=wobj0;
+    MoveL pS21b, vCc40, fine, tool0 \WObj:=wobj0;
     WaitTime 0.06;
     CcPoseNow;
     CcRequest "END SCAN", "OK [";
@@ -198,7 +198,7 @@ MODULE CcLaserTool
     MoveL pS21b, vCc500, fine, tool0 \WObj:=wobj0;
     WaitTime 0.06;
     CcRequest "BEGIN SCAN 2", "OK";
-    MoveL pS21a, vCc60, fine, tool0 \WObj:=wobj0;
+    MoveL pS21a, vCc40, fine, tool0 \WObj:=wobj0;
     WaitTime 0.06;
     CcPoseNow;
     CcRequest "END SCAN", "OK [";
@@ -207,7 +207,7 @@ MODULE CcLaserTool
     MoveL pS22a, vCc500, fine, tool0 \WObj:=wobj0;
     WaitTime 0.06;
     CcRequest "BEGIN SCAN 3", "OK";
-    MoveL pS22b, vCc60, fine, tool0 \WObj:=wobj0;
+    MoveL pS22b, vCc40, fine, tool0 \WObj:=wobj0;
     WaitTime 0.06;
     CcPoseNow;
     CcRequest "END SCAN", "OK [";
@@ -216,7 +216,7 @@ MODULE CcLaserTool
     MoveL pS22b, vCc500, fine, tool0 \WObj:=wobj0;
     WaitTime 0.06;
     CcRequest "BEGIN SCAN 4", "OK";
-    MoveL pS22a, vCc60, fine, tool0 \WObj:=wobj0;
+    MoveL pS22a, vCc40, fine, tool0 \WObj:=wobj0;
     WaitTime 0.06;
     CcPoseNow;
     CcRequest "END SCAN", "OK [";
@@ -225,7 +225,7 @@ MODULE CcLaserTool
     MoveL pS23a, vCc500, fine, tool0 \WObj:=wobj0;
     WaitTime 0.06;
     CcRequest "BEGIN SCAN 5", "OK";
-    MoveL pS23b, vCc60, fine, tool0 \WObj:=wobj0;
+    MoveL pS23b, vCc40, fine, tool0 \WObj:=wobj0;
     WaitTime 0.06;
     CcPoseNow;
     CcRequest "END SCAN", "OK [";
@@ -234,7 +234,7 @@ MODULE CcLaserTool
     MoveL pS23b, vCc500, fine, tool0 \WObj:=wobj0;
     WaitTime 0.06;
     CcRequest "BEGIN SCAN 6", "OK";
-    MoveL pS23a, vCc60, fine, tool0 \WObj:=wobj0;
+    MoveL pS23a, vCc40, fine, tool0 \WObj:=wobj0;
     WaitTime 0.06;
     CcPoseNow;
     CcRequest "END SCAN", "OK [";
@@ -243,7 +243,7 @@ MODULE CcLaserTool
     MoveL pS24a, vCc500, fine, tool0 \WObj:=wobj0;
     WaitTime 0.06;
     CcRequest "BEGIN SCAN 7", "OK";
-    MoveL pS24b, vCc60, fine, tool0 \WObj:=wobj0;
+    MoveL pS24b, vCc40, fine, tool0 \WObj:=wobj0;
     WaitTime 0.06;
     CcPoseNow;
     CcRequest "END SCAN", "OK [";
@@ -252,7 +252,7 @@ MODULE CcLaserTool
     MoveL pS24b, vCc500, fine, tool0 \WObj:=wobj0;
     WaitTime 0.06;
     CcRequest "BEGIN SCAN 8", "OK";
-    MoveL pS24a, vCc60, fine, tool0 \WObj:=wobj0;
+    MoveL pS24a, vCc40, fine, tool0 \WObj:=wobj0;
     WaitTime 0.06;
     CcPoseNow;
     CcRequest "END SCAN", "OK [";
@@ -261,7 +261,7 @@ MODULE CcLaserTool
     MoveL pS25a, vCc500, fine, tool0 \WObj:=wobj0;
     WaitTime 0.06;
     CcRequest "BEGIN SCAN 9", "OK";
-    MoveL pS25b, vCc60, fine, tool0 \WObj:=wobj0;
+    MoveL pS25b, vCc40, fine, tool0 \WObj:=wobj0;
     WaitTime 0.06;
     CcPoseNow;
     CcRequest "END SCAN", "OK [";
@@ -270,7 +270,7 @@ MODULE CcLaserTool
     MoveL pS25b, vCc500, fine, tool0 \WObj:=wobj0;
     WaitTime 0.06;
     CcRequest "BEGIN SCAN 10", "OK";
-    MoveL pS25a, vCc60, fine, tool0 \WObj:=wobj0;
+    MoveL pS25a, vCc40, fine, tool0 \WObj:=wobj0;
     WaitTime 0.06;
     CcPoseNow;
     CcRequest "END SCAN", "OK [";
@@ -279,7 +279,7 @@ MODULE CcLaserTool
     MoveL pS26a, vCc500, fine, tool0 \WObj:=wobj0;
     WaitTime 0.06;
     CcRequest "BEGIN SCAN 11", "OK";
-    MoveL pS26b, vCc60, fine, tool0 \WObj:=wobj0;
+    MoveL pS26b, vCc40, fine, tool0 \WObj:=wobj0;
     WaitTime 0.06;
     CcPoseNow;
     CcRequest "END SCAN", "OK [";
@@ -288,7 +288,7 @@ MODULE CcLaserTool
     MoveL pS26b, vCc500, fine, tool0 \WObj:=wobj0;
     WaitTime 0.06;
     CcRequest "BEGIN SCAN 12", "OK";
-    MoveL pS26a, vCc60, fine, tool0 \WObj:=wobj0;
+    MoveL pS26a, vCc40, fine, tool0 \WObj:=wobj0;
     WaitTime 0.06;
     CcPoseNow;
     CcRequest "END SCAN", "OK [";
@@ -300,7 +300,7 @@ MODULE CcLaserTool
     MoveL pS31a, vCc500, fine, tool0 \WObj:=wobj0;
     WaitTime 0.06;
     CcRequest "BEGIN SCAN 1", "OK";
-    MoveL pS31b, vCc60, fine, tool0 \WObj:=wobj0;
+    MoveL pS31b, vCc40, fine, tool0 \WObj:=wobj0;
     WaitTime 0.06;
     CcPoseNow;
     CcRequest "END SCAN", "OK [";
@@ -309,7 +309,7 @@ MODULE CcLaserTool
     MoveL pS31b, vCc500, fine, tool0 \WObj:=wobj0;
     WaitTime 0.06;
     CcRequest "BEGIN SCAN 2", "OK";
-    MoveL pS31a, vCc60, fine, tool0 \WObj:=wobj0;
+    MoveL pS31a, vCc40, fine, tool0 \WObj:=wobj0;
     WaitTime 0.06;
     CcPoseNow;
     CcRequest "END SCAN", "OK [";
@@ -318,7 +318,7 @@ MODULE CcLaserTool
     MoveL pS32a, vCc500, fine, tool0 \WObj:=wobj0;
     WaitTime 0.06;
     CcRequest "BEGIN SCAN 3", "OK";
-    MoveL pS32b, vCc60, fine, tool0 \WObj:=wobj0;
+    MoveL pS32b, vCc40, fine, tool0 \WObj:=wobj0;
     WaitTime 0.06;
     CcPoseNow;
     CcRequest "END SCAN", "OK [";
@@ -327,7 +327,7 @@ MODULE CcLaserTool
     MoveL pS32b, vCc500, fine, tool0 \WObj:=wobj0;
     WaitTime 0.06;
     CcRequest "BEGIN SCAN 4", "OK";
-    MoveL pS32a, vCc60, fine, tool0 \WObj:=wobj0;
+    MoveL pS32a, vCc40, fine, tool0 \WObj:=wobj0;
     WaitTime 0.06;
     CcPoseNow;
     CcRequest "END SCAN", "OK [";
@@ -336,7 +336,7 @@ MODULE CcLaserTool
     MoveL pS33a, vCc500, fine, tool0 \WObj:=wobj0;
     WaitTime 0.06;
     CcRequest "BEGIN SCAN 5", "OK";
-    MoveL pS33b, vCc60, fine, tool0 \WObj:=wobj0;
+    MoveL pS33b, vCc40, fine, tool0 \WObj:=wobj0;
     WaitTime 0.06;
     CcPoseNow;
     CcRequest "END SCAN", "OK [";
@@ -345,7 +345,7 @@ MODULE CcLaserTool
     MoveL pS33b, vCc500, fine, tool0 \WObj:=wobj0;
     WaitTime 0.06;
     CcRequest "BEGIN SCAN 6", "OK";
-    MoveL pS33a, vCc60, fine, tool0 \WObj:=wobj0;
+    MoveL pS33a, vCc40, fine, tool0 \WObj:=wobj0;
     WaitTime 0.06;
     CcPoseNow;
     CcRequest "END SCAN", "OK [";
@@ -354,7 +354,7 @@ MODULE CcLaserTool
     MoveL pS34a, vCc500, fine, tool0 \WObj:=wobj0;
     WaitTime 0.06;
     CcRequest "BEGIN SCAN 7", "OK";
-    MoveL pS34b, vCc60, fine, tool0 \WObj:=wobj0;
+    MoveL pS34b, vCc40, fine, tool0 \WObj:=wobj0;
     WaitTime 0.06;
     CcPoseNow;
     CcRequest "END SCAN", "OK [";
@@ -363,7 +363,7 @@ MODULE CcLaserTool
     MoveL pS34b, vCc500, fine, tool0 \WObj:=wobj0;
     WaitTime 0.06;
     CcRequest "BEGIN SCAN 8", "OK";
-    MoveL pS34a, vCc60, fine, tool0 \WObj:=wobj0;
+    MoveL pS34a, vCc40, fine, tool0 \WObj:=wobj0;
     WaitTime 0.06;
     CcPoseNow;
     CcRequest "END SCAN", "OK [";
@@ -372,7 +372,7 @@ MODULE CcLaserTool
     MoveL pS35a, vCc500, fine, tool0 \WObj:=wobj0;
     WaitTime 0.06;
     CcRequest "BEGIN SCAN 9", "OK";
-    MoveL pS35b, vCc60, fine, tool0 \WObj:=wobj0;
+    MoveL pS35b, vCc40, fine, tool0 \WObj:=wobj0;
     WaitTime 0.06;
     CcPoseNow;
     CcRequest "END SCAN", "OK [";
@@ -381,7 +381,7 @@ MODULE CcLaserTool
     MoveL pS35b, vCc500, fine, tool0 \WObj:=wobj0;
     WaitTime 0.06;
     CcRequest "BEGIN SCAN 10", "OK";
-    MoveL pS35a, vCc60, fine, tool0 \WObj:=wobj0;
+    MoveL pS35a, vCc40, fine, tool0 \WObj:=wobj0;
     WaitTime 0.06;
     CcPoseNow;
     CcRequest "END SCAN", "OK [";
@@ -390,7 +390,7 @@ MODULE CcLaserTool
     MoveL pS36a, vCc500, fine, tool0 \WObj:=wobj0;
     WaitTime 0.06;
     CcRequest "BEGIN SCAN 11", "OK";
-    MoveL pS36b, vCc60, fine, tool0 \WObj:=wobj0;
+    MoveL pS36b, vCc40, fine, tool0 \WObj:=wobj0;
     WaitTime 0.06;
     CcPoseNow;
     CcRequest "END SCAN", "OK [";
@@ -399,7 +399,7 @@ MODULE CcLaserTool
     MoveL pS36b, vCc500, fine, tool0 \WObj:=wobj0;
     WaitTime 0.06;
     CcRequest "BEGIN SCAN 12", "OK";
-    MoveL pS36a, vCc60, fine, tool0 \WObj:=wobj0;
+    MoveL pS36a, vCc40, fine, tool0 \WObj:=wobj0;
     WaitTime 0.06;
     CcPoseNow;
     CcRequest "END SCAN", "OK [";
@@ -411,7 +411,7 @@ MODULE CcLaserTool
     MoveL pS41a, vCc500, fine, tool0 \WObj:=wobj0;
     WaitTime 0.06;
     CcRequest "BEGIN SCAN 1", "OK";
-    MoveL pS41b, vCc60, fine, tool0 \WObj:=wobj0;
+    MoveL pS41b, vCc40, fine, tool0 \WObj:=wobj0;
     WaitTime 0.06;
     CcPoseNow;
     CcRequest "END SCAN", "OK [";
@@ -420,7 +420,7 @@ MODULE CcLaserTool
     MoveL pS41b, vCc500, fine, tool0 \WObj:=wobj0;
     WaitTime 0.06;
     CcRequest "BEGIN SCAN 2", "OK";
-    MoveL pS41a, vCc60, fine, tool0 \WObj:=wobj0;
+    MoveL pS41a, vCc40, fine, tool0 \WObj:=wobj0;
     WaitTime 0.06;
     CcPoseNow;
     CcRequest "END SCAN", "OK [";
@@ -429,7 +429,7 @@ MODULE CcLaserTool
     MoveL pS42a, vCc500, fine, tool0 \WObj:=wobj0;
     WaitTime 0.06;
     CcRequest "BEGIN SCAN 3", "OK";
-    MoveL pS42b, vCc60, fine, tool0 \WObj:=wobj0;
+    MoveL pS42b, vCc40, fine, tool0 \WObj:=wobj0;
     WaitTime 0.06;
     CcPoseNow;
     CcRequest "END SCAN", "OK [";
@@ -438,7 +438,7 @@ MODULE CcLaserTool
     MoveL pS42b, vCc500, fine, tool0 \WObj:=wobj0;
     WaitTime 0.06;
     CcRequest "BEGIN SCAN 4", "OK";
-    MoveL pS42a, vCc60, fine, tool0 \WObj:=wobj0;
+    MoveL pS42a, vCc40, fine, tool0 \WObj:=wobj0;
     WaitTime 0.06;
     CcPoseNow;
     CcRequest "END SCAN", "OK [";
@@ -447,7 +447,7 @@ MODULE CcLaserTool
     MoveL pS43a, vCc500, fine, tool0 \WObj:=wobj0;
     WaitTime 0.06;
     CcRequest "BEGIN SCAN 5", "OK";
-    MoveL pS43b, vCc60, fine, tool0 \WObj:=wobj0;
+    MoveL pS43b, vCc40, fine, tool0 \WObj:=wobj0;
     WaitTime 0.06;
     CcPoseNow;
     CcRequest "END SCAN", "OK [";
@@ -456,7 +456,7 @@ MODULE CcLaserTool
     MoveL pS43b, vCc500, fine, tool0 \WObj:=wobj0;
     WaitTime 0.06;
     CcRequest "BEGIN SCAN 6", "OK";
-    MoveL pS43a, vCc60, fine, tool0 \WObj:=wobj0;
+    MoveL pS43a, vCc40, fine, tool0 \WObj:=wobj0;
     WaitTime 0.06;
     CcPoseNow;
     CcRequest "END SCAN", "OK [";
@@ -465,7 +465,7 @@ MODULE CcLaserTool
     MoveL pS44a, vCc500, fine, tool0 \WObj:=wobj0;
     WaitTime 0.06;
     CcRequest "BEGIN SCAN 7", "OK";
-    MoveL pS44b, vCc60, fine, tool0 \WObj:=wobj0;
+    MoveL pS44b, vCc40, fine, tool0 \WObj:=wobj0;
     WaitTime 0.06;
     CcPoseNow;
     CcRequest "END SCAN", "OK [";
@@ -474,7 +474,7 @@ MODULE CcLaserTool
     MoveL pS44b, vCc500, fine, tool0 \WObj:=wobj0;
     WaitTime 0.06;
     CcRequest "BEGIN SCAN 8", "OK";
-    MoveL pS44a, vCc60, fine, tool0 \WObj:=wobj0;
+    MoveL pS44a, vCc40, fine, tool0 \WObj:=wobj0;
     WaitTime 0.06;
     CcPoseNow;
     CcRequest "END SCAN", "OK [";
@@ -483,7 +483,7 @@ MODULE CcLaserTool
     MoveL pS45a, vCc500, fine, tool0 \WObj:=wobj0;
     WaitTime 0.06;
     CcRequest "BEGIN SCAN 9", "OK";
-    MoveL pS45b, vCc60, fine, tool0 \WObj:=wobj0;
+    MoveL pS45b, vCc40, fine, tool0 \WObj:=wobj0;
     WaitTime 0.06;
     CcPoseNow;
     CcRequest "END SCAN", "OK [";
@@ -492,7 +492,7 @@ MODULE CcLaserTool
     MoveL pS45b, vCc500, fine, tool0 \WObj:=wobj0;
     WaitTime 0.06;
     CcRequest "BEGIN SCAN 10", "OK";
-    MoveL pS45a, vCc60, fine, tool0 \WObj:=wobj0;
+    MoveL pS45a, vCc40, fine, tool0 \WObj:=wobj0;
     WaitTime 0.06;
     CcPoseNow;
     CcRequest "END SCAN", "OK [";
@@ -501,7 +501,7 @@ MODULE CcLaserTool
     MoveL pS46a, vCc500, fine, tool0 \WObj:=wobj0;
     WaitTime 0.06;
     CcRequest "BEGIN SCAN 11", "OK";
-    MoveL pS46b, vCc60, fine, tool0 \WObj:=wobj0;
+    MoveL pS46b, vCc40, fine, tool0 \WObj:=wobj0;
     WaitTime 0.06;
     CcPoseNow;
     CcRequest "END SCAN", "OK [";
@@ -510,7 +510,7 @@ MODULE CcLaserTool
     MoveL pS46b, vCc500, fine, tool0 \WObj:=wobj0;
     WaitTime 0.06;
     CcRequest "BEGIN SCAN 12", "OK";
-    MoveL pS46a, vCc60, fine, tool0 \WObj:=wobj0;
+    MoveL pS46a, vCc40, fine, tool0 \WObj:=wobj0;
     WaitTime 0.06;
     CcPoseNow;
     CcRequest "END SCAN", "OK [";
@@ -522,7 +522,7 @@ MODULE CcLaserTool
     MoveL pS51a, vCc500, fine, tool0 \WObj:=wobj0;
     WaitTime 0.06;
     CcRequest "BEGIN SCAN 1", "OK";
-    MoveL pS51b, vCc60, fine, tool0 \WObj:=wobj0;
+    MoveL pS51b, vCc40, fine, tool0 \WObj:=wobj0;
     WaitTime 0.06;
     CcPoseNow;
     CcRequest "END SCAN", "OK [";
@@ -531,7 +531,7 @@ MODULE CcLaserTool
     MoveL pS51b, vCc500, fine, tool0 \WObj:=wobj0;
     WaitTime 0.06;
     CcRequest "BEGIN SCAN 2", "OK";
-    MoveL pS51a, vCc60, fine, tool0 \WObj:=wobj0;
+    MoveL pS51a, vCc40, fine, tool0 \WObj:=wobj0;
     WaitTime 0.06;
     CcPoseNow;
     CcRequest "END SCAN", "OK [";
@@ -540,7 +540,7 @@ MODULE CcLaserTool
     MoveL pS52a, vCc500, fine, tool0 \WObj:=wobj0;
     WaitTime 0.06;
     CcRequest "BEGIN SCAN 3", "OK";
-    MoveL pS52b, vCc60, fine, tool0 \WObj:=wobj0;
+    MoveL pS52b, vCc40, fine, tool0 \WObj:=wobj0;
     WaitTime 0.06;
     CcPoseNow;
     CcRequest "END SCAN", "OK [";
@@ -549,7 +549,7 @@ MODULE CcLaserTool
     MoveL pS52b, vCc500, fine, tool0 \WObj:=wobj0;
     WaitTime 0.06;
     CcRequest "BEGIN SCAN 4", "OK";
-    MoveL pS52a, vCc60, fine, tool0 \WObj:=wobj0;
+    MoveL pS52a, vCc40, fine, tool0 \WObj:=wobj0;
     WaitTime 0.06;
     CcPoseNow;
     CcRequest "END SCAN", "OK [";
@@ -558,7 +558,7 @@ MODULE CcLaserTool
     MoveL pS53a, vCc500, fine, tool0 \WObj:=wobj0;
     WaitTime 0.06;
     CcRequest "BEGIN SCAN 5", "OK";
-    MoveL pS53b, vCc60, fine, tool0 \WObj:=wobj0;
+    MoveL pS53b, vCc40, fine, tool0 \WObj:=wobj0;
     WaitTime 0.06;
     CcPoseNow;
     CcRequest "END SCAN", "OK [";
@@ -567,7 +567,7 @@ MODULE CcLaserTool
     MoveL pS53b, vCc500, fine, tool0 \WObj:=wobj0;
     WaitTime 0.06;
     CcRequest "BEGIN SCAN 6", "OK";
-    MoveL pS53a, vCc60, fine, tool0 \WObj:=wobj0;
+    MoveL pS53a, vCc40, fine, tool0 \WObj:=wobj0;
     WaitTime 0.06;
     CcPoseNow;
     CcRequest "END SCAN", "OK [";
@@ -576,7 +576,7 @@ MODULE CcLaserTool
     MoveL pS54a, vCc500, fine, tool0 \WObj:=wobj0;
     WaitTime 0.06;
     CcRequest "BEGIN SCAN 7", "OK";
-    MoveL pS54b, vCc60, fine, tool0 \WObj:=wobj0;
+    MoveL pS54b, vCc40, fine, tool0 \WObj:=wobj0;
     WaitTime 0.06;
     CcPoseNow;
     CcRequest "END SCAN", "OK [";
@@ -585,7 +585,7 @@ MODULE CcLaserTool
     MoveL pS54b, vCc500, fine, tool0 \WObj:=wobj0;
     WaitTime 0.06;
     CcRequest "BEGIN SCAN 8", "OK";
-    MoveL pS54a, vCc60, fine, tool0 \WObj:=wobj0;
+    MoveL pS54a, vCc40, fine, tool0 \WObj:=wobj0;
     WaitTime 0.06;
     CcPoseNow;
     CcRequest "END SCAN", "OK [";
@@ -594,7 +594,7 @@ MODULE CcLaserTool
     MoveL pS55a, vCc500, fine, tool0 \WObj:=wobj0;
     WaitTime 0.06;
     CcRequest "BEGIN SCAN 9", "OK";
-    MoveL pS55b, vCc60, fine, tool0 \WObj:=wobj0;
+    MoveL pS55b, vCc40, fine, tool0 \WObj:=wobj0;
     WaitTime 0.06;
     CcPoseNow;
     CcRequest "END SCAN", "OK [";
@@ -603,7 +603,7 @@ MODULE CcLaserTool
     MoveL pS55b, vCc500, fine, tool0 \WObj:=wobj0;
     WaitTime 0.06;
     CcRequest "BEGIN SCAN 10", "OK";
-    MoveL pS55a, vCc60, fine, tool0 \WObj:=wobj0;
+    MoveL pS55a, vCc40, fine, tool0 \WObj:=wobj0;
     WaitTime 0.06;
     CcPoseNow;
     CcRequest "END SCAN", "OK [";
@@ -612,7 +612,7 @@ MODULE CcLaserTool
     MoveL pS56a, vCc500, fine, tool0 \WObj:=wobj0;
     WaitTime 0.06;
     CcRequest "BEGIN SCAN 11", "OK";
-    MoveL pS56b, vCc60, fine, tool0 \WObj:=wobj0;
+    MoveL pS56b, vCc40, fine, tool0 \WObj:=wobj0;
     WaitTime 0.06;
     CcPoseNow;
     CcRequest "END SCAN", "OK [";
@@ -621,7 +621,7 @@ MODULE CcLaserTool
     MoveL pS56b, vCc500, fine, tool0 \WObj:=wobj0;
     WaitTime 0.06;
     CcRequest "BEGIN SCAN 12", "OK";
-    MoveL pS56a, vCc60, fine, tool0 \WObj:=wobj0;
+    MoveL pS56a, vCc40, fine, tool0 \WObj:=wobj0;
     WaitTime 0.06;
     CcPoseNow;
     CcRequest "END SCAN", "OK [";

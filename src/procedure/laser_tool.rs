@@ -2,7 +2,11 @@
 //! edge of a bevelled cylinder.
 //!
 //! Each `END SCAN` finds the inner edge in the scan's profile by the two-line least
-//! squares of 4.3.1.3 ([`crate::solve::edge`]) and answers the flange position there;
+//! squares of 4.3.1.3 ([`crate::solve::edge`]) and answers the flange position there.
+//! The readings of the scan's constant-speed phase are placed on a straight line fitted
+//! in time to all its pose samples rather than between the two nearest: that averages
+//! the 1 ms truncation of the controller's stamps, which otherwise differs between a
+//! line's out and back legs and survives their pairing.
 //! `END STATION` fits the circle through its edge positions
 //! ([`crate::solve::circle`]), leaving out an edge that lies far off it (at most a
 //! quarter of them); `FINISH` hands the stations to
@@ -13,7 +17,10 @@
 //!
 //! Pure state machine: the data arrive in each call's [`Ctx`].
 
-use super::common::{jv, not_enough, out_of_order, refused, scan_edge, Ctx, Outcome, Procedure};
+use super::common::{
+    detect_edge_either_way, edge_config, jv, not_enough, out_of_order, refused, scan_edge, Ctx,
+    Outcome, Procedure, ScanEdge,
+};
 use super::config::ProcedureConfig;
 use crate::geometry::{angle_between_deg, rot_with_z_along, Pose, Rot, Vec3};
 use crate::protocol::reply::{figure, ErrorReply};
@@ -22,6 +29,7 @@ use crate::rapid::literal::{format_orient, format_pos};
 use crate::record::Quality;
 use crate::solve::circle::{fit_circle, Circle3};
 use crate::solve::laser_beam::{self, LaserBeamConfig};
+use crate::time::{from_ms, Nanos};
 use serde_json::{json, Value};
 use std::collections::BTreeMap;
 
@@ -93,7 +101,10 @@ impl LaserToolRun {
     }
 
     fn end_scan(&mut self, ctx: &Ctx) -> Result<String, ErrorReply> {
-        let found = scan_edge(ctx, None)?;
+        let found = match cruise_edge(ctx) {
+            Some(edge) => edge,
+            None => scan_edge(ctx, None)?,
+        };
         let (edge, flange) = (found.edge, found.flange);
         let max_tilt = ctx.config.max_station_tilt_deg;
         let station = self.current()?;
@@ -231,6 +242,176 @@ impl LaserToolRun {
         })
     }
 }
+
+/// A scan's constant-speed phase as a straight line in time: `p(t) = p̄ + v (t − t̄)`,
+/// fitted to the pose samples of the phase.
+#[derive(Debug, Clone, Copy)]
+struct CruiseLine {
+    /// Mean time of the samples, daemon ns.
+    t_mean: Nanos,
+    /// Position at `t_mean`, B, mm.
+    p_mean: Vec3,
+    /// Velocity, mm/s.
+    v: Vec3,
+    /// First and last sample time of the phase, daemon ns.
+    span: (Nanos, Nanos),
+    rot: Rot,
+}
+
+impl CruiseLine {
+    fn at(&self, t: Nanos) -> Vec3 {
+        self.p_mean + self.v * crate::time::to_secs(t - self.t_mean)
+    }
+}
+
+/// Fewest pose samples in a cruise phase for the line fit.
+const MIN_CRUISE_SAMPLES: usize = 4;
+/// A sample belongs to the cruise when the speeds to both neighbours are within this
+/// fraction of the cruise speed (the 1 ms stamps make a 20 ms step's speed scatter by
+/// about 2 %).
+const CRUISE_SPEED_TOLERANCE: f64 = 0.05;
+
+/// The cruise phase of the scan in `ctx`'s window, fitted as a line in time.
+///
+/// The controller stamps each pose with a 1 ms clock, and at 50 Hz with the interrupt's
+/// jitter each stamp is truncated by a different fraction of a millisecond: a pose
+/// interpolated between its two neighbours carries that error (0.3 ms, 0.02 mm at
+/// 60 mm/s), and it differs between a scan's two legs. Over a straight constant-speed
+/// move the poses lie on one line in time, and a least-squares line through all of them
+/// averages the truncations.
+fn cruise_line(ctx: &Ctx) -> Option<CruiseLine> {
+    let (first, last) = (ctx.laser.first()?.stamp, ctx.laser.last()?.stamp);
+    let timed: Vec<(Nanos, Pose)> = ctx
+        .track
+        .samples()
+        .iter()
+        .filter_map(|s| ctx.track.ctrl_to_local(s.ctrl_ms).map(|t| (t, s.pose)))
+        .filter(|(t, _)| *t >= first && *t <= last)
+        .collect();
+    let speeds: Vec<f64> = timed
+        .windows(2)
+        .map(|w| match w {
+            [(ta, a), (tb, b)] if tb > ta => {
+                (b.trans - a.trans).norm() / crate::time::to_secs(tb - ta)
+            }
+            _ => 0.0,
+        })
+        .collect();
+    let top = speeds.iter().copied().fold(0.0, f64::max);
+    if !(top.is_finite() && top > 0.0) {
+        return None;
+    }
+    let mut fast: Vec<f64> = speeds.iter().copied().filter(|v| *v > 0.5 * top).collect();
+    fast.sort_by(f64::total_cmp);
+    let cruise_speed = *fast.get(fast.len() / 2)?;
+    let steady = |v: f64| (v - cruise_speed).abs() <= CRUISE_SPEED_TOLERANCE * cruise_speed;
+    let inner: Vec<usize> = (1..timed.len().saturating_sub(1))
+        .filter(|&i| {
+            speeds.get(i - 1).is_some_and(|v| steady(*v))
+                && speeds.get(i).is_some_and(|v| steady(*v))
+        })
+        .collect();
+    // The longest run of consecutive cruise samples: a sample is kept only when the step
+    // before it is steady too, so that none lies in the acceleration.
+    let kept = longest_consecutive(&inner);
+    if kept.len() < MIN_CRUISE_SAMPLES {
+        return None;
+    }
+    let pts: Vec<(Nanos, Pose)> = kept.iter().filter_map(|&i| timed.get(i).copied()).collect();
+    fit_cruise(&pts)
+}
+
+/// The longest run of consecutive integers in an increasing list.
+fn longest_consecutive(xs: &[usize]) -> Vec<usize> {
+    let mut best: Vec<usize> = Vec::new();
+    let mut run: Vec<usize> = Vec::new();
+    for &x in xs {
+        if run.last().is_some_and(|&l| l + 1 != x) {
+            run.clear();
+        }
+        run.push(x);
+        if run.len() > best.len() {
+            best = run.clone();
+        }
+    }
+    best
+}
+
+/// Least-squares line `p(t)` through timed positions (at least two distinct times).
+fn fit_cruise(pts: &[(Nanos, Pose)]) -> Option<CruiseLine> {
+    let (first, last) = (pts.first()?, pts.last()?);
+    let n = pts.len() as f64;
+    let origin = first.0;
+    let secs = |t: Nanos| crate::time::to_secs(t - origin);
+    let t_bar = pts.iter().map(|(t, _)| secs(*t)).sum::<f64>() / n;
+    let p_bar = pts.iter().map(|(_, p)| p.trans).sum::<Vec3>() / n;
+    let stt: f64 = pts.iter().map(|(t, _)| (secs(*t) - t_bar).powi(2)).sum();
+    if !(stt > 0.0) {
+        return None;
+    }
+    let stp: Vec3 = pts
+        .iter()
+        .map(|(t, p)| (p.trans - p_bar) * (secs(*t) - t_bar))
+        .sum();
+    let v = stp / stt;
+    v.iter().all(|c| c.is_finite()).then(|| CruiseLine {
+        t_mean: origin + crate::time::from_secs(t_bar),
+        p_mean: p_bar,
+        v,
+        span: (first.0, last.0),
+        rot: first.1.rot,
+    })
+}
+
+/// The scan's edge with the readings of its cruise phase placed on the cruise line
+/// ([`cruise_line`]) and the others on the interpolated pose stream, travel measured
+/// along the line. `None` when the scan has no usable cruise, does not run straight, or
+/// shows no edge (the caller falls back to [`scan_edge`]).
+fn cruise_edge(ctx: &Ctx) -> Option<ScanEdge> {
+    let line = cruise_line(ctx)?;
+    let latency = from_ms(ctx.config.laser_extra_latency_ms);
+    let dir = line.v.try_normalize(1e-9)?;
+    let start = line.at(line.span.0);
+    let mut s: Vec<f64> = Vec::new();
+    let mut r = Vec::new();
+    let mut invalid = 0;
+    for reading in ctx.laser {
+        let t = reading.stamp - latency;
+        let p = if (line.span.0..=line.span.1).contains(&t) {
+            line.at(t)
+        } else {
+            match ctx.track.pose_at(t) {
+                Ok(pose) => pose.trans,
+                Err(_) => continue,
+            }
+        };
+        let d = reading.value.distance().filter(|d| d.is_finite());
+        let travel = (p - start).dot(&dir);
+        match s.last() {
+            Some(prev) if travel < prev - CRUISE_MAX_BACKTRACK_MM => return None,
+            Some(prev) if travel <= prev + 1e-6 => continue,
+            _ => {}
+        }
+        invalid += usize::from(d.is_none());
+        s.push(travel);
+        r.push(d);
+    }
+    if r.iter().flatten().count() < ctx.config.min_readings {
+        return None;
+    }
+    let edge = detect_edge_either_way(&s, &r, &edge_config(ctx.config, None)).ok()?;
+    let flange = Pose::new(start + dir * edge.edge_s, line.rot);
+    Some(ScanEdge {
+        edge,
+        flange,
+        invalid,
+    })
+}
+
+/// Where the cruise line hands over to the interpolated stream the two may disagree by
+/// the stamps' error; a step back larger than this (mm) means the scan did not run
+/// straight.
+const CRUISE_MAX_BACKTRACK_MM: f64 = 0.05;
 
 /// An edge point is an outlier when it lies this many robust σ (1.4826 × the median
 /// absolute residual) off the station's circle...
@@ -419,6 +600,7 @@ fn phase_word(p: Phase) -> &'static str {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::sensor::LaserReading;
 
     /// Twelve edge points on a horizontal r = 20 circle about (800, −200, 300), each
     /// moved radially by `noise[k]`.
@@ -437,6 +619,117 @@ mod tests {
     const NOISE: [f64; 12] = [
         0.01, -0.012, 0.004, 0.008, -0.015, 0.0, 0.011, -0.006, 0.003, -0.009, 0.014, -0.002,
     ];
+
+    /// A 12 mm scan along x at 60 mm/s (2000 mm/s² ramps) reported at 50 Hz with the
+    /// interrupt's ±0.5 ms jitter and 1 ms truncated stamps, read every 1 ms: the
+    /// aligner, the readings, and the true position at a time.
+    fn jittered_scan() -> (
+        crate::align::Aligner,
+        Vec<LaserReading>,
+        impl Fn(f64) -> Vec3,
+    ) {
+        use rand::{Rng, SeedableRng};
+        let (v, acc, length, start) = (60.0, 2000.0, 12.0, 0.1);
+        let t_acc = v / acc;
+        let t_cruise = (length - v * t_acc) / v;
+        let end = start + 2.0 * t_acc + t_cruise;
+        let travel = move |t: f64| {
+            let t = (t - start).clamp(0.0, end - start);
+            if t < t_acc {
+                0.5 * acc * t * t
+            } else if t < t_acc + t_cruise {
+                0.5 * v * t_acc + v * (t - t_acc)
+            } else {
+                let d = (end - start - t).max(0.0);
+                length - 0.5 * acc * d * d
+            }
+        };
+        let at = move |t: f64| Vec3::new(800.0 + travel(t), -200.0, 385.0);
+        let cfg = crate::align::AlignConfig {
+            link_delay_ms: 0.0,
+            ..Default::default()
+        };
+        let mut track = crate::align::Aligner::new(&cfg);
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
+        let rot = crate::geometry::rot_from_euler_zyx_deg(0.0, 180.0, 0.0);
+        for k in 0..=((end + 0.1) / 0.02) as usize {
+            let t = k as f64 * 0.02 + rng.gen_range(-0.0005..0.0005);
+            let stamp_ms = (t * 1e3).floor();
+            track
+                .push_sample(stamp_ms, from_ms(t * 1e3), Pose::new(at(t), rot))
+                .expect("increasing");
+        }
+        let laser = (0..((end - start + 0.1) * 1e3) as i64)
+            .map(|k| LaserReading {
+                stamp: from_ms((start - 0.05) * 1e3 + k as f64),
+                value: crate::sensor::Reading::Valid(85.0),
+            })
+            .collect();
+        (track, laser, at)
+    }
+
+    #[test]
+    fn the_cruise_line_places_readings_closer_than_the_interpolated_stream() {
+        let (track, laser, truth) = jittered_scan();
+        let config = ProcedureConfig::default();
+        let ctx = Ctx {
+            now: laser.last().map_or(0, |r| r.stamp),
+            since: 0,
+            track: &track,
+            laser: &laser,
+            edges: &[],
+            edges_lost: false,
+            config: &config,
+        };
+        let line = cruise_line(&ctx).expect("a cruise phase");
+        // The cruise spans most of the 0.17 s constant-speed phase.
+        let span = crate::time::to_secs(line.span.1 - line.span.0);
+        assert!(span > 0.1 && span < 0.18, "span {span} s");
+        assert!((line.v.x - 60.0).abs() < 0.3 && line.v.yz().norm() < 1e-9);
+        let (mut worst_line, mut worst_interp) = (0.0f64, 0.0f64);
+        for r in laser
+            .iter()
+            .filter(|r| (line.span.0..=line.span.1).contains(&r.stamp))
+        {
+            let t = crate::time::to_secs(r.stamp);
+            let want = truth(t);
+            worst_line = worst_line.max((line.at(r.stamp) - want).norm());
+            let interp = track.pose_at(r.stamp).expect("inside").trans;
+            worst_interp = worst_interp.max((interp - want).norm());
+        }
+        assert!(
+            worst_line < 0.02,
+            "line {worst_line} mm, interpolated {worst_interp}"
+        );
+        assert!(
+            worst_line < 0.7 * worst_interp,
+            "line {worst_line}, interpolated {worst_interp}"
+        );
+    }
+
+    #[test]
+    fn no_cruise_without_motion() {
+        let (_, laser, _) = jittered_scan();
+        let track = crate::align::Aligner::new(&crate::align::AlignConfig::default());
+        let config = ProcedureConfig::default();
+        let ctx = Ctx {
+            now: 0,
+            since: 0,
+            track: &track,
+            laser: &laser,
+            edges: &[],
+            edges_lost: false,
+            config: &config,
+        };
+        assert!(cruise_line(&ctx).is_none());
+        assert!(cruise_edge(&ctx).is_none());
+    }
+
+    #[test]
+    fn longest_run_of_consecutive_indices() {
+        assert_eq!(longest_consecutive(&[1, 2, 4, 5, 6, 9]), vec![4, 5, 6]);
+        assert!(longest_consecutive(&[]).is_empty());
+    }
 
     #[test]
     fn a_sound_station_keeps_every_point() {

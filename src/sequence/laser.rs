@@ -140,6 +140,13 @@ pub(super) fn laser_tool(n: &SequenceNominal) -> Result<Sequence, SequenceError>
     }
     let (u, v) = plane_axes(&axis);
     let down = aim(&g, &-axis);
+    // The scans run at laser-tool's own speed; everything else as the nominal says.
+    let mut own = n.clone();
+    own.motion.scan_speed_mm_s = positive(
+        "motion.laser_tool_scan_speed_mm_s",
+        n.motion.laser_tool_scan_speed_mm_s,
+    )?;
+    let n = &own;
     let mut stations: Vec<(Rot, f64)> = vec![
         (down, g.standoff - DIRECTION_HALF_SPAN_MM),
         (down, g.standoff + DIRECTION_HALF_SPAN_MM),
@@ -387,6 +394,31 @@ mod tests {
             assert!((70.0..100.0).contains(&s), "{name}: reading {s}");
         }
         assert_eq!(scans, 5 * SCANS_PER_STATION);
+    }
+
+    #[test]
+    fn laser_tool_scans_at_its_own_speed_and_blisk_at_the_common_one() {
+        let mut n = SequenceNominal::default();
+        n.motion.laser_tool_scan_speed_mm_s = 35.0;
+        let speeds = |p: Procedure| -> Vec<f64> {
+            let seq = build(p, &n).expect("builds");
+            seq.instrs
+                .iter()
+                .filter_map(|i| match i {
+                    Instr::MoveL { speed_mm_s, .. } => Some(*speed_mm_s),
+                    _ => None,
+                })
+                .collect()
+        };
+        let tool = speeds(Procedure::LaserTool);
+        assert_eq!(
+            tool.iter().filter(|v| **v == 35.0).count(),
+            5 * 2 * SCANS_PER_STATION
+        );
+        assert!(!tool.contains(&n.motion.scan_speed_mm_s));
+        assert!(speeds(Procedure::Blisk).contains(&n.motion.scan_speed_mm_s));
+        n.motion.laser_tool_scan_speed_mm_s = f64::NAN;
+        assert!(build(Procedure::LaserTool, &n).is_err());
     }
 
     #[test]

@@ -115,6 +115,11 @@ pub struct MotionNominal {
     pub transfer_speed_mm_s: f64,
     /// Laser scans across an edge (4.3.1.5: 60 mm/s), mm/s.
     pub scan_speed_mm_s: f64,
+    /// laser-tool's scans across the cylinder's edge, mm/s: slower than
+    /// `scan_speed_mm_s`, so that more pose samples fall in each scan's constant-speed
+    /// phase and a stamp error moves the edge less (35 s of robot time at 40 mm/s).
+    #[serde(default = "default_laser_tool_scan_speed")]
+    pub laser_tool_scan_speed_mm_s: f64,
     /// Half length of a laser scan across an edge, mm.
     pub scan_half_length_mm: f64,
     /// U-tool loops (4.4.1.6: 300–500 mm/s), mm/s.
@@ -163,11 +168,16 @@ pub struct SequenceNominal {
     pub motion: MotionNominal,
 }
 
+fn default_laser_tool_scan_speed() -> f64 {
+    40.0
+}
+
 impl Default for MotionNominal {
     fn default() -> Self {
         Self {
             transfer_speed_mm_s: 500.0,
             scan_speed_mm_s: 60.0,
+            laser_tool_scan_speed_mm_s: default_laser_tool_scan_speed(),
             scan_half_length_mm: 6.0,
             loop_speed_mm_s: 400.0,
             loop_radius_mm: 15.0,
