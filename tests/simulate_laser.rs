@@ -34,7 +34,6 @@ fn laser_tool_run_reaches_the_engine_and_is_reported() {
 }
 
 #[test]
-#[ignore = "out-and-back scans: seeds 1-3 in 29.6 s, 0.010-0.039 mm, beam 0.014-0.091 deg; seeds 21/22 0.026/0.021 mm, 0.067/0.037 deg: seeds 1 and 21 over 0.05 deg"]
 fn laser_tool_meets_its_limits() {
     for seed in [21, 22] {
         let r = &run("laser-tool", seed)[0];
@@ -46,7 +45,7 @@ fn laser_tool_meets_its_limits() {
 }
 
 #[test]
-#[ignore = "9.1 s, 0.011-0.032 deg; 0.053/0.027/0.059 mm on seeds 1-3, 0.027/0.094 mm on seeds 21/22: the position follows the laser tool's TCP along the beam"]
+#[ignore = "9.1 s, 0.02-0.04 deg, but 0.055/0.055 mm on seeds 21/22 (0.104/0.032/0.043 on 1-3): every face reads outside the true face by the laser tool's TCP error along the beam (0.02-0.04 mm, the four-point's 1/sin 10 deg dilution)"]
 fn three_plane_meets_its_limits() {
     for seed in [21, 22] {
         let reports = run("three-plane", seed);
