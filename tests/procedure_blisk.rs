@@ -53,8 +53,12 @@ fn nom_frame(f: &Pose) -> String {
     )
 }
 
+/// The sequence's inward lean of the beam (`sequence::laser`'s `BLISK_LEAN_DEG`).
+const LEAN_DEG: f64 = 5.0;
+
 /// One radial scan at angle `theta` (deg) from inside the hole outward, planned on the
-/// nominal frame; returns the reply of `END SCAN`.
+/// nominal frame with the beam leaning towards the axis by [`LEAN_DEG`] like the
+/// sequence's; returns the reply of `END SCAN`.
 fn scan(s: &mut Setup, n: usize, theta_deg: f64) -> String {
     let (scene, f) = (s.truth.scene(), s.nominal_frame);
     let axis = f.rot * Vec3::z();
@@ -62,7 +66,9 @@ fn scan(s: &mut Setup, n: usize, theta_deg: f64) -> String {
     let radial = f.rot * Vec3::new(th.cos(), th.sin(), 0.0);
     let centre = f.transform_point(&Vec3::new(0.0, 0.0, s.truth.blisk.thickness));
     let mount = s.truth.laser_mount;
-    let flange = |spot: Vec3| mount.flange_for(&spot, &-axis, READING).expect("pose");
+    let lean = LEAN_DEG.to_radians();
+    let beam = -axis * lean.cos() - radial * lean.sin();
+    let flange = |spot: Vec3| mount.flange_for(&spot, &beam, READING).expect("pose");
     let from = flange(centre + radial * (s.inner_radius - HALF));
     let to = flange(centre + radial * (s.inner_radius + HALF));
     s.sim.move_to(from, 100.0);
@@ -96,10 +102,25 @@ fn blisk_frame_from_the_laser_physics() {
         let z = orient(&s.sim.cell.ok("GET uframe_rot")) * Vec3::z();
         let true_centre = s.truth.blisk.inner_circle_centre();
         let err = (centre - true_centre).norm();
-        // The laser's 0.01 mm noise, its linearity and the 1 mm spot over 4 points.
-        assert!(err < 0.1, "seed {seed}: centre off by {err:.4} mm");
+        // The laser's 0.01 mm noise, its linearity and the robot's 0.02 mm over 4 points;
+        // the spot's blur is the same on every line (a radius bias, not the centre's).
+        assert!(err < 0.05, "seed {seed}: centre off by {err:.4} mm");
         let tilt = angle_between_vectors_deg(&z, &s.truth.blisk.axis());
         assert!(tilt < 0.5, "seed {seed}: axis off by {tilt:.3} deg");
+        // With the wall dark on every side, each edge lands the same way inside the true
+        // circle: the radial biases agree within the robot's and the laser's noise (a beam
+        // leaning towards the wall on one side moved that side's by 0.1-0.2 mm).
+        let axis = s.truth.blisk.axis();
+        let radial: Vec<f64> = points
+            .iter()
+            .map(|p| {
+                let d = p - true_centre;
+                (d - axis * d.dot(&axis)).norm() - s.truth.blisk.inner_radius
+            })
+            .collect();
+        let spread = radial.iter().cloned().fold(f64::MIN, f64::max)
+            - radial.iter().cloned().fold(f64::MAX, f64::min);
+        assert!(spread < 0.06, "seed {seed}: radial biases {radial:.3?}");
         // Every edge point lies on the true top plane within the sensor's linearity error
         // (0.1 % of full scale) and the robot's repeatability.
         for p in &points {

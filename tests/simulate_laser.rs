@@ -59,7 +59,6 @@ fn three_plane_meets_its_limits() {
 }
 
 #[test]
-#[ignore = "5.6 s, 0.09-0.16 mm on seeds 1-3 (was 0.24-0.30): a radial bias of the step edge that differs between sides remains"]
 fn blisk_meets_its_limits() {
     for seed in [21, 22] {
         let reports = run("blisk", seed);

@@ -151,8 +151,9 @@ pub fn inner_edge(
 }
 
 /// Whether a scan's flange moves towards the nominal axis (`frame`'s z through its
-/// origin): a scan back into the hole. The flange is offset from the spot by a few
-/// millimetres at most, much less than a scan's length.
+/// origin): a scan back into the hole. The sequence leans the beam in the line's radial
+/// plane, so the flange's offset from the spot is radial and constant along the scan: it
+/// changes the off-axis distance, not which way it goes.
 fn runs_inward(profile: &Profile, frame: &Pose) -> bool {
     let axis = frame.rot * Vec3::z();
     let off_axis = |p: &Pose| {

@@ -300,16 +300,52 @@ fn nom_frame(frame: &crate::geometry::Pose) -> String {
     )
 }
 
+/// blisk: how far the beam leans from the blisk's axis, going down towards the axis, on
+/// every line, degrees. The real beam is 1–2° off the mount's nominal and the blisk
+/// stands tilted by up to 0.5°: a beam that leans towards the wall lights it from inside
+/// the hole at grazing incidence, and the wall's glints make the sensor read a partly
+/// covered spot early, moving that side's edge point 0.1–0.2 mm into the hole. Leaning
+/// every line inward by more than those errors keeps the wall dark on all sides.
+const BLISK_LEAN_DEG: f64 = 5.0;
+
+/// blisk: travel of the spot inside the hole before the edge can come, mm (the
+/// daemon needs a few rejected readings first, plus the sensor's lag).
+const BLISK_HOLE_RUN_MM: f64 = 2.0;
+
+/// blisk: travel of the spot on the flat ring after the edge can have passed, mm (the
+/// daemon looks for the edge and the flat's level within 3 mm of the first reading on the
+/// flat; the ring is 6 mm wide).
+const BLISK_FLAT_RUN_MM: f64 = 4.0;
+
 /// blisk: four radial lines across the inner edge, each scanned from inside the hole
-/// outward and back ([`scan_out_and_back`]), the beam along the blisk's axis.
+/// outward and back ([`scan_out_and_back`]). Each line starts [`BLISK_HOLE_RUN_MM`] plus
+/// the placement tolerance inside the nominal circle and ends [`BLISK_FLAT_RUN_MM`] plus
+/// the tolerance outside it, so a blisk moved within its tolerance still leaves both
+/// sides of the edge in the scan. The beam leans inward by [`BLISK_LEAN_DEG`], and the
+/// flange turns about the axis with the line: every line sees the edge with the same
+/// spot orientation and lean, and a lateral error of the laser tool becomes a radial one
+/// (the radius's, not the centre's).
 pub(super) fn blisk(n: &SequenceNominal) -> Result<Sequence, SequenceError> {
     let g = laser_geom(n)?;
     let frame = pose("blisk.frame", &n.blisk.frame)?;
     let radius = positive("blisk.inner_radius_mm", n.blisk.inner_radius_mm)?;
-    let half = positive("motion.scan_half_length_mm", n.motion.scan_half_length_mm)?;
+    let tolerance = n.blisk.placement_tolerance_mm;
+    if !(tolerance.is_finite() && (0.0..radius - BLISK_HOLE_RUN_MM).contains(&tolerance)) {
+        return Err(SequenceError::Nominal {
+            what: "blisk.placement_tolerance_mm".into(),
+            reason: format!(
+                "must be within 0..{} mm (less than the hole's radius), got {tolerance}",
+                radius - BLISK_HOLE_RUN_MM
+            ),
+        });
+    }
     let axis = frame.rot * Vec3::z();
     let (u, v) = (frame.rot * Vec3::x(), frame.rot * Vec3::y());
-    let r = aim(&g, &-axis);
+    let lean = BLISK_LEAN_DEG.to_radians();
+    // The orientation of a line along −u (leaning towards +u, the axis), turned about the
+    // axis for each line.
+    let r_ref = aim(&g, &(-axis * lean.cos() + u * lean.sin()));
+    let axis_unit = nalgebra::Unit::new_normalize(axis);
     let mut seq = Sequence::new(Procedure::Blisk);
     seq.builds_on = Some(names::LASER_TOOL.into());
     seq.say("blisk: work object from the inner circular edge");
@@ -321,8 +357,9 @@ pub(super) fn blisk(n: &SequenceNominal) -> Result<Sequence, SequenceError> {
     for j in 0..4 {
         let theta = (45.0 + 90.0 * j as f64).to_radians();
         let radial = u * theta.cos() + v * theta.sin();
-        let spot_a = frame.trans + radial * (radius - half);
-        let spot_b = frame.trans + radial * (radius + half);
+        let r = Rot::from_axis_angle(&axis_unit, theta - std::f64::consts::PI) * r_ref;
+        let spot_a = frame.trans + radial * (radius - tolerance - BLISK_HOLE_RUN_MM);
+        let spot_b = frame.trans + radial * (radius + tolerance + BLISK_FLAT_RUN_MM);
         let from = flange_for_spot(&spot_a, g.standoff - 5.0, &r, &g.origin, &g.dir);
         let to = flange_for_spot(&spot_b, g.standoff - 5.0, &r, &g.origin, &g.dir);
         seq.say(format!("blisk: line {} of 4", j + 1));
@@ -387,6 +424,76 @@ mod tests {
             assert!((70.0..100.0).contains(&s), "{name}: reading {s}");
         }
         assert_eq!(scans, 5 * SCANS_PER_STATION);
+    }
+
+    /// Per blisk line (target pairs `pBja`/`pBjb`): the spot's radius on the nominal top
+    /// plane at both ends, the beam's lean towards the axis (degrees) and the angle
+    /// between the scan direction and the spot's major axis (the flange's x across the
+    /// beam) seen along the blisk's axis (degrees).
+    fn blisk_lines(n: &SequenceNominal) -> Vec<(f64, f64, f64, f64)> {
+        let seq = build(Procedure::Blisk, n).expect("builds");
+        let g = laser_geom(n).expect("geom");
+        let frame = pose("blisk.frame", &n.blisk.frame).expect("frame");
+        let axis = frame.rot * Vec3::z();
+        let spot = |def: &TargetDef| {
+            let TargetDef::Const { trans, rot: q } = def else {
+                panic!("a constant target");
+            };
+            let r = crate::geometry::rot_from_abb(*q).expect("unit");
+            let o = Vec3::from(*trans) + r * g.origin;
+            let d = r * g.dir;
+            let s = (frame.trans - o).dot(&axis) / d.dot(&axis);
+            let p = o + d * s - frame.trans;
+            (p - axis * p.dot(&axis), r, d)
+        };
+        (1..=4)
+            .map(|j| {
+                let (a, r, d) = spot(&seq.targets[&format!("pB{j}a")]);
+                let (b, _, _) = spot(&seq.targets[&format!("pB{j}b")]);
+                let inward = -a.normalize();
+                let lean = (d - axis * d.dot(&axis)).dot(&inward).asin().to_degrees();
+                // The spot's major axis: the flange's x across the beam, seen from above.
+                let x = r * Vec3::x();
+                let major = x - d * x.dot(&d);
+                let major = major - axis * major.dot(&axis);
+                let along_x =
+                    crate::geometry::angle_between_vectors_deg(&(b - a).normalize(), &major);
+                (a.norm(), b.norm(), lean, along_x.min(180.0 - along_x))
+            })
+            .collect()
+    }
+
+    #[test]
+    fn blisk_lines_lean_inward_alike_and_cover_the_placement_tolerance() {
+        let mut n = SequenceNominal::default();
+        let radius = n.blisk.inner_radius_mm;
+        for tolerance in [0.5, 3.5, 6.0] {
+            n.blisk.placement_tolerance_mm = tolerance;
+            for (a, b, lean, along_x) in blisk_lines(&n) {
+                assert!(
+                    (a - (radius - tolerance - BLISK_HOLE_RUN_MM)).abs() < 1e-6,
+                    "{a}"
+                );
+                assert!(
+                    (b - (radius + tolerance + BLISK_FLAT_RUN_MM)).abs() < 1e-6,
+                    "{b}"
+                );
+                assert!((lean - BLISK_LEAN_DEG).abs() < 1e-6, "{lean}");
+                assert!(along_x < 0.5, "scan {along_x}° off the spot's major axis");
+            }
+        }
+    }
+
+    #[test]
+    fn blisk_refuses_a_tolerance_beyond_the_hole() {
+        let mut n = SequenceNominal::default();
+        for bad in [-1.0, f64::NAN, n.blisk.inner_radius_mm] {
+            n.blisk.placement_tolerance_mm = bad;
+            assert!(matches!(
+                build(Procedure::Blisk, &n),
+                Err(SequenceError::Nominal { .. })
+            ));
+        }
     }
 
     #[test]

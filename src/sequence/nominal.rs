@@ -71,6 +71,21 @@ pub struct BliskNominal {
     pub frame: PoseNominal,
     /// The inner circle's radius, mm.
     pub inner_radius_mm: f64,
+    /// How far the inner circle may lie from the nominal along any radial line, mm
+    /// (placement on the table plus the tilt's shift of the top face): each scan is
+    /// lengthened by this on both sides so that the edge stays inside it.
+    #[serde(default = "default_blisk_placement_tolerance")]
+    pub placement_tolerance_mm: f64,
+}
+
+impl BliskNominal {
+    /// The default placement tolerance, mm: a blisk set down by hand within 3 mm of its
+    /// nominal place and tilted by up to 0.5° (0.3 mm at its 30 mm height).
+    pub const DEFAULT_PLACEMENT_TOLERANCE_MM: f64 = 3.5;
+}
+
+fn default_blisk_placement_tolerance() -> f64 {
+    BliskNominal::DEFAULT_PLACEMENT_TOLERANCE_MM
 }
 
 /// The U-shaped measurement tool (4.4.1), fixed in the cell.
@@ -213,6 +228,7 @@ impl Default for SequenceNominal {
                     rot: [1.0, 0.0, 0.0, 0.0],
                 },
                 inner_radius_mm: 30.0,
+                placement_tolerance_mm: BliskNominal::DEFAULT_PLACEMENT_TOLERANCE_MM,
             },
             utool: UToolNominal {
                 crossing: [900.0, 0.0, 400.0],

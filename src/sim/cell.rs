@@ -238,6 +238,7 @@ pub fn sequence_nominal(n: &Nominal, motion: MotionNominal) -> SequenceNominal {
         blisk: BliskNominal {
             frame: pose(&blisk_frame),
             inner_radius_mm: n.blisk.inner_radius,
+            placement_tolerance_mm: BliskNominal::DEFAULT_PLACEMENT_TOLERANCE_MM,
         },
         utool: UToolNominal {
             crossing: arr(&n.utool.crossing),
