@@ -320,6 +320,28 @@ mod tests {
     }
 
     #[test]
+    fn a_blisk_without_a_placement_tolerance_gets_the_default() {
+        let mut n = SequenceNominal::default();
+        n.blisk.placement_tolerance_mm = 1.25;
+        let text = toml::to_string(&n).expect("serialises");
+        let back: SequenceNominal = toml::from_str(&text).expect("parses");
+        assert_eq!(back.blisk.placement_tolerance_mm, 1.25);
+        let older = text
+            .lines()
+            .filter(|l| !l.starts_with("placement_tolerance_mm"))
+            .collect::<Vec<_>>()
+            .join("\n");
+        assert!(
+            !older.contains("placement_tolerance_mm") && text.contains("placement_tolerance_mm")
+        );
+        let back: SequenceNominal = toml::from_str(&older).expect("parses");
+        assert_eq!(
+            back.blisk.placement_tolerance_mm,
+            BliskNominal::DEFAULT_PLACEMENT_TOLERANCE_MM
+        );
+    }
+
+    #[test]
     fn unknown_keys_are_refused() {
         let n = SequenceNominal::default();
         let mut text = toml::to_string(&n).expect("serialises");
