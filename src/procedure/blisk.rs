@@ -24,6 +24,13 @@
 //!   methods' biases differ by tenths of a millimetre, and mixing them between scans
 //!   moved the centre by 0.24–0.30 mm in the virtual cell.
 //!
+//! Either bias is the same for every point only if every scan sees the edge alike. A beam
+//! leaning towards the wall lights it from inside the hole at grazing incidence; the
+//! wall's glints make a partly covered spot read early, and that side's edge points
+//! move 0.1–0.2 mm into the hole (the centre 0.1–0.16 mm in the virtual cell). The
+//! blisk sequence therefore leans the beam towards the axis on every line, by more than
+//! the mount's and the blisk's tilt, and turns the flange with the line.
+//!
 //! A nominal radius (`NOM RADIUS`) is therefore checked with the solver's 1 mm tolerance.
 //!
 //! Pure state machine: the data arrive in each call's [`Ctx`]; no I/O, no clock.
@@ -311,7 +318,7 @@ impl BliskRun {
                 "radius_mm": c.radius,
                 "tilt_from_nominal_deg": r.tilt_deg,
                 "offset_from_nominal_mm": r.offset_mm,
-                "radius_note": "the wall's edge lands ~half a spot beyond the wall: radius biased, centre not",
+                "radius_note": "each edge lands where the spot is partly on the flat, the same on every line: radius biased, centre not",
             }),
         })
     }
