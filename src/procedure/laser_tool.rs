@@ -346,7 +346,7 @@ fn fit_cruise(pts: &[(Nanos, Pose)]) -> Option<CruiseLine> {
     let t_bar = pts.iter().map(|(t, _)| secs(*t)).sum::<f64>() / n;
     let p_bar = pts.iter().map(|(_, p)| p.trans).sum::<Vec3>() / n;
     let stt: f64 = pts.iter().map(|(t, _)| (secs(*t) - t_bar).powi(2)).sum();
-    if !(stt > 0.0) {
+    if stt.is_nan() || stt <= 0.0 {
         return None;
     }
     let stp: Vec3 = pts
@@ -451,7 +451,7 @@ fn robust_station_circle(
         let Some(&(worst, r)) = res.iter().max_by(|a, b| a.1.total_cmp(&b.1)) else {
             break;
         };
-        if !(r > limit) {
+        if r.is_nan() || r <= limit {
             break;
         }
         keep.retain(|&i| i != worst);
