@@ -248,6 +248,7 @@ pub(super) fn three_plane(n: &SequenceNominal) -> Result<Sequence, SequenceError
         ));
         measured.push((face, i, point, normal));
     }
+    move_one_point_per_face_towards(&mut measured, &frame.trans);
     // Face by face: the sensor reads from the stand-off, so within a face it moves from
     // point to point directly and backs off by the clearance only to change faces.
     measured.sort_by_key(|m| m.0);
@@ -290,6 +291,37 @@ pub(super) fn three_plane(n: &SequenceNominal) -> Result<Sequence, SequenceError
     });
     seq.say("three-plane: done");
     Ok(seq)
+}
+
+/// three-plane: how far the measured spot of each face's point nearest the frame origin
+/// stays from the origin's foot on the face, as a fraction of that point's distance.
+const NEAR_ORIGIN_FRACTION: f64 = 0.4;
+
+/// three-plane: each face's point nearest the frame origin's foot on the face is measured
+/// at [`NEAR_ORIGIN_FRACTION`] of the way from the foot instead (its `NOM PT` stays the
+/// CAD point; the measured plane needs points on the face, not those). The frame is judged
+/// at its origin, but a plane is known best near its points: CAD points 70–90 mm up a
+/// 100 mm side face fix that face's tilt about the horizontal from a 20 mm spread, and the
+/// tilt's error reaches the origin over the 100 mm lever as much as the points' noise
+/// does. One point pulled towards the origin spreads each face's points over most of the
+/// face. The spot stays on the face when the foot does (a corner of the box at the frame
+/// origin), with the pulled point still `NEAR_ORIGIN_FRACTION` of its distance inside.
+fn move_one_point_per_face_towards(measured: &mut [(u8, usize, Vec3, Vec3)], origin: &Vec3) {
+    for face in 1..=3u8 {
+        let foot_of = |point: &Vec3, normal: &Vec3| origin - normal * (origin - point).dot(normal);
+        let nearest = measured
+            .iter_mut()
+            .filter(|m| m.0 == face)
+            .min_by(|a, b| {
+                let da = (a.2 - foot_of(&a.2, &a.3)).norm();
+                let db = (b.2 - foot_of(&b.2, &b.3)).norm();
+                da.total_cmp(&db)
+            });
+        if let Some(m) = nearest {
+            let foot = foot_of(&m.2, &m.3);
+            m.2 = foot + (m.2 - foot) * NEAR_ORIGIN_FRACTION;
+        }
+    }
 }
 
 /// `NOM FRAME x y z q1 q2 q3 q4`.
