@@ -119,10 +119,17 @@ const SCANS_PER_STATION: usize = 6;
 /// inside the CD33-85's 65–105 mm with 8 mm to spare.
 const DIRECTION_HALF_SPAN_MM: f64 = 12.0;
 
-/// laser-tool: S = 5 stations, [`SCANS_PER_STATION`] radial lines each across the
+/// Tilt azimuths of the laser-tool stations after the two upright ones, degrees. The
+/// beam's point along the beam is seen only through how far the tilts move the beam
+/// direction apart (its σ ∝ 1/√Σ|R d − mean|², the four-point solve's weakest axis):
+/// four tilts in opposite pairs give 4 sin²θ against three tilts' 3 sin²θ, and one more
+/// station's circle centre to average.
+const STATION_AZIMUTHS_DEG: [f64; 4] = [0.0, 90.0, 180.0, 270.0];
+
+/// laser-tool: S = 6 stations, [`SCANS_PER_STATION`] radial lines each across the
 /// cylinder's inner edge. Stations 1 and 2 share the home orientation at two heights
-/// (the beam direction, 4.3.1.2 step 5); stations 3–5 are tilted about three
-/// horizontal axes (step 6).
+/// (the beam direction, 4.3.1.2 step 5); stations 3–6 are tilted about four
+/// horizontal axes, [`STATION_AZIMUTHS_DEG`] (step 6).
 pub(super) fn laser_tool(n: &SequenceNominal) -> Result<Sequence, SequenceError> {
     let g = laser_geom(n)?;
     let centre = vec3("cylinder.centre", n.cylinder.centre)?;
@@ -151,8 +158,8 @@ pub(super) fn laser_tool(n: &SequenceNominal) -> Result<Sequence, SequenceError>
         (down, g.standoff - DIRECTION_HALF_SPAN_MM),
         (down, g.standoff + DIRECTION_HALF_SPAN_MM),
     ];
-    for k in 0..3 {
-        let phi = (k as f64) * 120.0_f64.to_radians();
+    for azimuth in STATION_AZIMUTHS_DEG {
+        let phi = azimuth.to_radians();
         let tilt_axis = u * phi.cos() + v * phi.sin();
         let r = Rot::from_axis_angle(&nalgebra::Unit::new_normalize(tilt_axis), tilt.to_radians())
             * down;
