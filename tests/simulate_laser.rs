@@ -45,7 +45,6 @@ fn laser_tool_meets_its_limits() {
 }
 
 #[test]
-#[ignore = "9.1 s, 0.02-0.04 deg, but 0.055/0.055 mm on seeds 21/22 (0.104/0.032/0.043 on 1-3): every face reads outside the true face by the laser tool's TCP error along the beam (0.02-0.04 mm, the four-point's 1/sin 10 deg dilution)"]
 fn three_plane_meets_its_limits() {
     for seed in [21, 22] {
         let reports = run("three-plane", seed);

@@ -316,14 +316,11 @@ const NEAR_ORIGIN_FRACTION: f64 = 0.4;
 fn move_one_point_per_face_towards(measured: &mut [(u8, usize, Vec3, Vec3)], origin: &Vec3) {
     for face in 1..=3u8 {
         let foot_of = |point: &Vec3, normal: &Vec3| origin - normal * (origin - point).dot(normal);
-        let nearest = measured
-            .iter_mut()
-            .filter(|m| m.0 == face)
-            .min_by(|a, b| {
-                let da = (a.2 - foot_of(&a.2, &a.3)).norm();
-                let db = (b.2 - foot_of(&b.2, &b.3)).norm();
-                da.total_cmp(&db)
-            });
+        let nearest = measured.iter_mut().filter(|m| m.0 == face).min_by(|a, b| {
+            let da = (a.2 - foot_of(&a.2, &a.3)).norm();
+            let db = (b.2 - foot_of(&b.2, &b.3)).norm();
+            da.total_cmp(&db)
+        });
         if let Some(m) = nearest {
             let foot = foot_of(&m.2, &m.3);
             m.2 = foot + (m.2 - foot) * NEAR_ORIGIN_FRACTION;
@@ -469,7 +466,7 @@ mod tests {
             }
             assert!((70.0..100.0).contains(&s), "{name}: reading {s}");
         }
-        assert_eq!(scans, 5 * SCANS_PER_STATION);
+        assert_eq!(scans, (2 + STATION_AZIMUTHS_DEG.len()) * SCANS_PER_STATION);
     }
 
     /// Per blisk line (target pairs `pBja`/`pBjb`): the spot's radius on the nominal top
@@ -559,7 +556,7 @@ mod tests {
         let tool = speeds(Procedure::LaserTool);
         assert_eq!(
             tool.iter().filter(|v| **v == 35.0).count(),
-            5 * 2 * SCANS_PER_STATION
+            (2 + STATION_AZIMUTHS_DEG.len()) * 2 * SCANS_PER_STATION
         );
         assert!(!tool.contains(&n.motion.scan_speed_mm_s));
         assert!(speeds(Procedure::Blisk).contains(&n.motion.scan_speed_mm_s));
@@ -599,6 +596,47 @@ mod tests {
         let backed_off = moves.iter().filter(|p| p.offset != [0.0; 3]).count();
         // Nine points on three faces: in and out once per face, one move per point.
         assert_eq!((moves.len(), backed_off), (9 + 2 * 3, 2 * 3));
+    }
+
+    #[test]
+    fn three_plane_measures_one_point_per_face_towards_the_origin() {
+        let n = SequenceNominal::default();
+        let seq = build(Procedure::ThreePlane, &n).expect("builds");
+        let g = laser_geom(&n).expect("geom");
+        let origin = Vec3::from(n.box_.frame.trans);
+        for face in 1..=3u8 {
+            let cad: Vec<&crate::sequence::FacePoint> =
+                n.box_.points.iter().filter(|p| p.face == face).collect();
+            let normal = Vec3::from(cad[0].normal);
+            let foot = origin - normal * (origin - Vec3::from(cad[0].point)).dot(&normal);
+            let spots: Vec<Vec3> = (1..=cad.len())
+                .map(|i| {
+                    let Some(TargetDef::Const { trans, rot: q }) =
+                        seq.targets.get(&format!("pP{face}{i}"))
+                    else {
+                        panic!("face {face}: no target {i}");
+                    };
+                    let r = crate::geometry::rot_from_abb(*q).expect("unit");
+                    Vec3::from(*trans) + r * (g.origin + g.dir * g.standoff)
+                })
+                .collect();
+            for spot in &spots {
+                let off_face = normal.dot(&(spot - Vec3::from(cad[0].point)));
+                assert!(
+                    off_face.abs() < 1e-3,
+                    "face {face}: spot {off_face} mm off the face"
+                );
+            }
+            let nearest = |pts: &mut dyn Iterator<Item = Vec3>| {
+                pts.map(|p| (p - foot).norm()).fold(f64::INFINITY, f64::min)
+            };
+            let cad_nearest = nearest(&mut cad.iter().map(|p| Vec3::from(p.point)));
+            let measured_nearest = nearest(&mut spots.iter().copied());
+            assert!(
+                (measured_nearest - NEAR_ORIGIN_FRACTION * cad_nearest).abs() < 1e-3,
+                "face {face}: nearest spot {measured_nearest} mm, CAD {cad_nearest} mm"
+            );
+        }
     }
 
     #[test]
