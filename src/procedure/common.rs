@@ -784,35 +784,67 @@ pub fn last_clear_delayed(
     beams: &[u8],
     delay: Nanos,
 ) -> Result<(Pose, Nanos), ErrorReply> {
+    let clears = each_clear_delayed(ctx, beams, delay)?;
+    let mut last: Option<BeamClear> = None;
+    for c in clears {
+        if last.map_or(true, |l| c.stamp > l.stamp) {
+            last = Some(c);
+        }
+    }
+    last.map(|c| (c.flange, c.stamp))
+        .ok_or_else(|| not_enough("no beam named"))
+}
+
+/// The flange pose when one beam cleared for the last time in a step.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct BeamClear {
+    /// The beam (1 or 2).
+    pub beam: u8,
+    /// The flange pose at the (delay-corrected) edge.
+    pub flange: Pose,
+    /// The edge's stamp less the delay, daemon ns.
+    pub stamp: Nanos,
+    /// The flange pose when the beam became blocked last before that, in the step (a
+    /// descent before the lift), if it did.
+    pub blocked_at: Option<Pose>,
+}
+
+/// For each of `beams`, in that order, the flange pose when it cleared for the last
+/// time in the step, with the edges `delay` earlier than their stamps (see
+/// [`last_clear_delayed`]). Refused when a beam did not end clear or edges were lost.
+pub fn each_clear_delayed(
+    ctx: &Ctx,
+    beams: &[u8],
+    delay: Nanos,
+) -> Result<Vec<BeamClear>, ErrorReply> {
     if ctx.edges_lost {
         return Err(sensor("lost edge events in the step; redo it"));
     }
-    let mut last: Option<&EdgeEvent> = None;
+    let mut out = Vec::with_capacity(beams.len());
     for beam in beams {
-        let Some(e) = ctx
-            .edges
-            .iter()
-            .rev()
-            .find(|e| e.beam == *beam)
-            .filter(|e| e.state == BeamState::Clear)
-        else {
+        let mut mine = ctx.edges.iter().rev().filter(|e| e.beam == *beam);
+        let Some(e) = mine.next().filter(|e| e.state == BeamState::Clear) else {
             return Err(not_enough(format!(
                 "beam {beam} did not end clear in the step; redo it"
             )));
         };
-        match last {
-            Some(l) if l.stamp >= e.stamp => {}
-            _ => last = Some(e),
-        }
+        let delayed = |e: &EdgeEvent| EdgeEvent {
+            stamp: e.stamp - delay,
+            ..*e
+        };
+        let blocked_at = match mine.next() {
+            Some(b) if b.state == BeamState::Blocked => Some(pose_at_edge(ctx, &delayed(b))?),
+            _ => None,
+        };
+        let moved = delayed(e);
+        out.push(BeamClear {
+            beam: *beam,
+            flange: pose_at_edge(ctx, &moved)?,
+            stamp: moved.stamp,
+            blocked_at,
+        });
     }
-    let Some(e) = last else {
-        return Err(not_enough("no beam named"));
-    };
-    let moved = EdgeEvent {
-        stamp: e.stamp - delay,
-        ..*e
-    };
-    Ok((pose_at_edge(ctx, &moved)?, moved.stamp))
+    Ok(out)
 }
 
 /// JSON of a point.

@@ -16,8 +16,9 @@
 //! Pure state machine: the data arrive in each call's [`Ctx`].
 
 use super::common::{
-    delay_from_opposite_loops, end_in_phase, jv, last_clear_delayed, not_enough, out_of_order,
-    record_loop, refused, Ctx, LoopFix, LoopRecord, Outcome, PairDelay, Phase, Procedure,
+    delay_from_opposite_loops, each_clear_delayed, end_in_phase, jv, not_enough, out_of_order,
+    record_loop, refused, BeamClear, Ctx, LoopFix, LoopRecord, Outcome, PairDelay, Phase,
+    Procedure,
 };
 use super::config::ProcedureConfig;
 use crate::geometry::{rot_with_z_along, Pose, Vec3};
@@ -79,19 +80,28 @@ impl Delay {
     }
 }
 
-#[derive(Debug, Clone, Copy)]
+#[derive(Debug, Clone)]
 struct TipRec {
+    /// The flange pose when the last beam cleared.
     raw: Pose,
+    /// Each beam's last clear (and the block before it) in the step.
+    clears: Vec<BeamClear>,
+    /// The flange position the tip's aim loop found, if one came just before it.
+    aim: Option<Vec3>,
+    /// Half the beams' hysteresis, mm.
+    half_hysteresis_mm: f64,
+    /// The flange pose with the tip at the crossing.
     corrected: Pose,
     tilt_deg: f64,
-    recovery_mm: f64,
-    /// Whether an aim loop in this tip's orientation came just before it.
-    aimed: bool,
+    /// Each beam's recovery, mm.
+    recoveries_mm: [f64; 2],
     /// Loops done when this tip ended.
     loops_before: usize,
     /// How far the lift moved the axis off the aimed crossing (across the measured
     /// axis), mm; removed from `corrected`.
     drift_mm: f64,
+    /// Beams whose block on a descent was paired with their clear.
+    descents: usize,
 }
 
 /// An aim loop's orientation must match its tip's within this (degrees).
@@ -252,10 +262,17 @@ impl UshapeToolRun {
     }
 
     fn end_tip(&mut self, ctx: &Ctx) -> Result<String, ErrorReply> {
-        let (Some(axis), Some(radius)) = (self.axis, self.radius_mm) else {
+        let (Some(axis), Some(_)) = (self.axis, self.radius_mm) else {
             return Err(out_of_order("TIP before the axis (3 loops) and NOM RADIUS"));
         };
-        let (raw, _) = last_clear_delayed(ctx, &[1, 2], self.delay.applied_ns())?;
+        let clears = each_clear_delayed(ctx, &[1, 2], self.delay.applied_ns())?;
+        let Some(raw) = clears
+            .iter()
+            .reduce(|a, b| if b.stamp > a.stamp { b } else { a })
+            .map(|c| c.flange)
+        else {
+            return Err(not_enough("no beam cleared in the tip"));
+        };
         let axis_b = raw.rot * axis.in_e;
         let cos_tilt = (-axis_b).dot(&axis.plane_up_b).clamp(-1.0, 1.0);
         if cos_tilt < 0.5 {
@@ -265,40 +282,122 @@ impl UshapeToolRun {
             )));
         }
         let tilt_deg = cos_tilt.acos().to_degrees();
-        let mut recovery_mm = 0.0f64;
-        for beam in &axis.beam_dirs_b {
-            let s = ushape::recovery_exact(&axis_b, beam, radius)
-                .map_err(|e| refused(format!("tip recovery: {e}")))?;
-            recovery_mm = recovery_mm.max(s);
-        }
-        // A lift not exactly along the rod moves the axis off the crossing the aim loop
-        // found; the tip sits where the axis passes, so take that drift back.
         let aim = self.aim_loop(&raw).map(|l| l.fix.crossing());
-        let drift = aim.map_or(Vec3::zeros(), |at| {
-            let moved = raw.trans - at;
-            moved - axis_b * moved.dot(&axis_b)
-        });
-        let corrected = Pose::new(raw.trans + axis_b * recovery_mm - drift, raw.rot);
-        let aimed = aim.is_some();
-        let drift_mm = drift.norm();
+        let mut tip = TipRec {
+            raw,
+            clears,
+            aim,
+            half_hysteresis_mm: ctx.config.hysteresis_mm.max(0.0) / 2.0,
+            corrected: raw,
+            tilt_deg,
+            recoveries_mm: [0.0; 2],
+            loops_before: self.loops.len(),
+            drift_mm: 0.0,
+            descents: 0,
+        };
+        // With the loops so far; FINISH recomputes every tip with all the aim loops.
+        self.place_tip(&mut tip, &self.beam_dirs().0)?;
         tracing::info!(
             step = "tip",
             tilt_deg,
-            recovery_mm,
-            aimed,
-            drift_mm,
+            recoveries_mm = ?tip.recoveries_mm,
+            aimed = tip.aim.is_some(),
+            descents = tip.descents,
+            drift_mm = tip.drift_mm,
             "tip found"
         );
-        self.tips.push(TipRec {
-            raw,
-            corrected,
-            tilt_deg,
-            recovery_mm,
-            aimed,
-            loops_before: self.loops.len(),
-            drift_mm,
-        });
-        Ok(format_pos(&corrected.trans))
+        let reply = format_pos(&tip.corrected.trans);
+        self.tips.push(tip);
+        Ok(reply)
+    }
+
+    /// The flange pose with the tip at the crossing, from the tip's beam edges.
+    ///
+    /// A beam clears when the flat end's rim passes it: `(r + h/2)·|cot φ|` past the
+    /// point where the axis met that beam, and blocks on the way down at
+    /// `(r − h/2)·|cot φ|`. A descent and a lift at one speed see the edges' timing
+    /// error in opposite directions, so their mean has neither it nor the hysteresis.
+    /// The two beams pass half their offset on either side of the crossing, so the mean
+    /// of the two beams' tips is the tip at the crossing (the last beam alone is off by
+    /// half the offset along the axis).
+    fn place_tip(&self, tip: &mut TipRec, beam_dirs: &[Vec3; 2]) -> Result<(), ErrorReply> {
+        let (Some(axis), Some(radius)) = (self.axis, self.radius_mm) else {
+            return Err(out_of_order("TIP before the axis (3 loops) and NOM RADIUS"));
+        };
+        let half_h = tip.half_hysteresis_mm;
+        let mut tip_flange = Vec3::zeros();
+        let mut drift = Vec3::zeros();
+        tip.descents = 0;
+        for (k, c) in tip.clears.iter().enumerate() {
+            let dir = beam_dirs
+                .get(usize::from(c.beam.saturating_sub(1)))
+                .ok_or_else(|| refused(format!("beam {} does not exist", c.beam)))?;
+            let tip_for = |flange: &Pose, reach: f64| -> Result<(Vec3, Vec3, f64), ErrorReply> {
+                let axis_c = flange.rot * axis.in_e;
+                let s = ushape::recovery_exact(&axis_c, dir, reach)
+                    .map_err(|e| refused(format!("tip recovery, beam {}: {e}", c.beam)))?;
+                // A lift not exactly along the rod moves the axis off the crossing the
+                // aim loop found; the tip sits where the axis passes: take that back.
+                let off = tip.aim.map_or(Vec3::zeros(), |at| {
+                    let moved = flange.trans - at;
+                    moved - axis_c * moved.dot(&axis_c)
+                });
+                Ok((flange.trans + axis_c * s - off, off, s))
+            };
+            let (mut at, mut off, mut s) = tip_for(&c.flange, radius + half_h)?;
+            if let Some(down) = &c.blocked_at {
+                let (at_d, off_d, s_d) = tip_for(down, radius - half_h)?;
+                at = (at + at_d) / 2.0;
+                off = (off + off_d) / 2.0;
+                s = (s + s_d) / 2.0;
+                tip.descents += 1;
+            }
+            if let Some(r) = tip.recoveries_mm.get_mut(k) {
+                *r = s;
+            }
+            tip_flange += at;
+            drift += off;
+        }
+        let n = tip.clears.len().max(1) as f64;
+        tip.corrected = Pose::new(tip_flange / n, tip.raw.rot);
+        tip.drift_mm = (drift / n).norm();
+        Ok(())
+    }
+
+    /// The beams' 3D directions from every loop so far: each beam's line in the axis
+    /// loops (rod along the plane normal) and in each aim loop (rod tilted) spans, with
+    /// that loop's rod axis, a plane containing the beam. The flat loops alone miss the
+    /// beams' inclination out of their plane, which moves `r·|cot φ|` by about `1.15·r`
+    /// per radian; without an aim loop tilted across a beam, that beam's flat direction
+    /// is used and the reason is returned.
+    fn beam_dirs(&self) -> ([Vec3; 2], Vec<String>) {
+        let Some(axis) = self.axis else {
+            return ([Vec3::zeros(); 2], vec!["no axis".into()]);
+        };
+        let axis_loops = self.loops.get(..AXIS_LOOPS).unwrap_or(&[]);
+        let mut out = axis.beam_dirs_b;
+        let mut flat = vec![];
+        for (beam, dir) in out.iter_mut().enumerate() {
+            let line_flat: Vec3 = axis_loops
+                .iter()
+                .map(|l| l.fix.result.beam_dirs[beam])
+                .map(|d| if d.dot(dir) < 0.0 { -d } else { d })
+                .sum();
+            let mut views = vec![];
+            if let Some(first) = axis_loops.first() {
+                views.push((first.fix.rot * axis.in_e, line_flat));
+            }
+            let aims = self.loops.get(AXIS_LOOPS..).unwrap_or(&[]);
+            views.extend(
+                aims.iter()
+                    .map(|l| (l.fix.rot * axis.in_e, l.fix.result.beam_dirs[beam])),
+            );
+            match ushape::beam_dir_from_loops(&views) {
+                Ok(b) => *dir = b,
+                Err(e) => flat.push(format!("beam {}: {e}", beam + 1)),
+            }
+        }
+        (out, flat)
     }
 
     /// This tip's aim loop: the last loop, if it came after the axis loops and the
@@ -323,7 +422,15 @@ impl UshapeToolRun {
                 self.tips.len()
             )));
         }
-        let poses: Vec<Pose> = self.tips.iter().map(|t| t.corrected).collect();
+        let (beam_dirs, flat_beams) = self.beam_dirs();
+        for why in &flat_beams {
+            tracing::warn!(reason = %why, "beam inclination unobserved: its flat direction is used");
+        }
+        let mut tips = self.tips.clone();
+        for t in &mut tips {
+            self.place_tip(t, &beam_dirs)?;
+        }
+        let poses: Vec<Pose> = tips.iter().map(|t| t.corrected).collect();
         let cfg = FourPointConfig {
             sigma_position_mm: config.robot_sigma_mm.max(1e-6),
             ..FourPointConfig::default()
@@ -358,6 +465,9 @@ impl UshapeToolRun {
                     "outlier": fp.outlier,
                 },
                 "axis_e": jv(&axis.in_e),
+                "beam_dirs_b": beam_dirs.iter().map(jv).collect::<Vec<_>>(),
+                "beam_inclination_unobserved": flat_beams,
+                "tips_corrected": tips.iter().map(|t| jv(&t.corrected.trans)).collect::<Vec<_>>(),
                 "beam_plane_up_b": jv(&axis.plane_up_b),
                 "residual_delay": self.delay.json(),
             }),
@@ -470,8 +580,9 @@ impl Procedure for UshapeToolRun {
                 "raw": jv(&t.raw.trans),
                 "corrected": jv(&t.corrected.trans),
                 "tilt_deg": t.tilt_deg,
-                "recovery_mm": t.recovery_mm,
-                "aimed": t.aimed,
+                "recoveries_mm": t.recoveries_mm,
+                "aimed": t.aim.is_some(),
+                "descents": t.descents,
                 "drift_mm": t.drift_mm,
             })).collect::<Vec<_>>(),
         })

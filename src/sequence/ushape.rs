@@ -238,20 +238,24 @@ pub(super) fn ushape_tool(n: &SequenceNominal) -> Result<Sequence, SequenceError
             &aimed,
             RotSrc::Target(ok),
         );
-        // The lift starts at the aimed position and ends with the tip `below` above.
-        let start = [0.0; 3];
-        let end = arr(&(-rod_b * (depth + below)));
+        // The tip descends from `below` above the beams to the aimed position and lifts
+        // back, both at the tip speed along one line: cellcal takes the mean of each
+        // beam's block (down) and clear (up), where the edges' timing error and the
+        // hysteresis cancel.
+        let bottom = [0.0; 3];
+        let top = arr(&(-rod_b * (depth + below)));
         let above = arr(&(-rod_b * (depth + g.clearance + h0)));
         seq.say(format!(
-            "tip {}: tilted {} deg, lifting through the crossing",
+            "tip {}: tilted {} deg, down through the crossing and up again",
             k + 1,
             m.tip_tilt_deg
         ));
         seq.move_l(Place::offs(&t, above), approach);
-        seq.move_l(Place::offs(&t, start), approach);
+        seq.move_l(Place::offs(&t, top), approach);
         seq.push(Instr::Report(true));
         seq.request(format!("BEGIN TIP {}", k + 1));
-        seq.move_l(Place::offs(&t, end), tip_speed);
+        seq.move_l(Place::offs(&t, bottom), tip_speed);
+        seq.move_l(Place::offs(&t, top), tip_speed);
         seq.push(Instr::PoseNow);
         seq.request_then("END TIP", "[");
         seq.push(Instr::Report(false));

@@ -19,10 +19,19 @@
 //! the rod's radius for axial positions in `[−r |cot φ|, r |cot φ|]`. The beam is clear
 //! of the rod exactly when `s ≥ r |cot φ|`: that is the recovery. Equation 12,
 //! `cos φ · r`, is its small-tilt form (`sin φ ≈ 1`); at φ = 75° they differ by 3.5 %.
+//! With a 25° tilt, `|cot φ|` moves by about 1.15 per radian of the beam's inclination
+//! out of the loop's plane, so the beams' directions must be known in 3D: a flat loop
+//! sees only their projections; [`beam_dir_from_loops`] adds loops with the rod
+//! tilted.
+//!
+//! **A loop's beam line and the rod axis.** The flange positions that put the axis
+//! (unit `a`) through a beam (unit `b`) form the plane spanned by `a` and `b`; a flat
+//! loop sees the line where that plane cuts the loop's plane. Two loops with different
+//! axes give two such planes, and the beam is along their intersection.
 //!
 //! Pure: no I/O, no clock.
 
-use crate::geometry::{Pose, Vec3};
+use crate::geometry::{Mat3, Pose, Vec3};
 use crate::solve::lines::{closest_points, Line3, LineError};
 
 /// One beam edge of a loop, in time order.
@@ -108,6 +117,27 @@ pub enum UshapeError {
         /// The angle.
         angle_deg: f64,
     },
+    /// The two loops' rod axes are too close to separate a beam's inclination.
+    #[error("the two loops' rod axes are {angle_deg:.2}° apart (need ≥ {MIN_AXES_ANGLE_DEG}°): the beam's inclination out of the loop plane is unobservable")]
+    AxesTooClose {
+        /// Their angle.
+        angle_deg: f64,
+    },
+    /// The rod was tilted (nearly) towards a beam: both loops' planes through that beam
+    /// coincide and its inclination is unobservable.
+    #[error("the two loops' planes through the beam are {angle_deg:.2}° apart (need ≥ {MIN_PLANES_ANGLE_DEG}°): the rod was tilted along the beam, whose inclination is then unobservable")]
+    TiltAlongBeam {
+        /// The planes' angle.
+        angle_deg: f64,
+    },
+    /// A loop's beam line lies along that loop's rod axis.
+    #[error(
+        "a loop's beam line is {angle_deg:.2}° from its rod axis: the beam's plane is undefined"
+    )]
+    LineAlongAxis {
+        /// The angle.
+        angle_deg: f64,
+    },
     /// A line computation failed.
     #[error("{0}")]
     Line(#[from] LineError),
@@ -129,6 +159,63 @@ pub struct LoopResult {
     /// Each beam's chord length between its block and unblock, `[beam][pass]`, mm: the
     /// rod's diameter over the crossing angle (a check on the rod and the timing).
     pub chords_mm: [[f64; 2]; 2],
+}
+
+/// Two loops' rod axes must differ by this (degrees) to give a beam's 3D direction.
+pub const MIN_AXES_ANGLE_DEG: f64 = 5.0;
+/// The two loops' planes through a beam must differ by this (degrees).
+pub const MIN_PLANES_ANGLE_DEG: f64 = 2.0;
+
+/// A beam's unit direction in 3D from its line in loops run with different rod axes
+/// (see the module documentation): each `(axis, line)` gives the plane of the axis and
+/// the beam line that loop saw, and the beam lies in all of them (least squares: the
+/// direction closest to every plane). The sign follows the first line. Two loops whose
+/// axes differ by 25° and tilt across the beam suffice; loops tilted along the beam
+/// add nothing.
+pub fn beam_dir_from_loops(views: &[(Vec3, Vec3)]) -> Result<Vec3, UshapeError> {
+    let mut normals = Vec::with_capacity(views.len());
+    for (k, (axis, line)) in views.iter().enumerate() {
+        check(axis, || format!("loop {k} axis"))?;
+        check(line, || format!("loop {k} beam line"))?;
+        let (Some(a), Some(l)) = (axis.try_normalize(1e-12), line.try_normalize(1e-12)) else {
+            return Err(UshapeError::Line(LineError::ZeroDirection));
+        };
+        let n = a.cross(&l);
+        let angle_deg = n.norm().min(1.0).asin().to_degrees();
+        if angle_deg < MIN_BEAM_ANGLE_DEG {
+            return Err(UshapeError::LineAlongAxis { angle_deg });
+        }
+        normals.push((a, l, n.normalize()));
+    }
+    let Some((a0, l0, _)) = normals.first().copied() else {
+        return Err(UshapeError::AxesTooClose { angle_deg: 0.0 });
+    };
+    let spread_deg = normals
+        .iter()
+        .map(|(a, _, _)| a0.angle(a).to_degrees())
+        .fold(0.0, f64::max);
+    if spread_deg < MIN_AXES_ANGLE_DEG {
+        return Err(UshapeError::AxesTooClose {
+            angle_deg: spread_deg,
+        });
+    }
+    let scatter: Mat3 = normals.iter().map(|(_, _, n)| n * n.transpose()).sum();
+    let eig = scatter.symmetric_eigen();
+    let mut order = [0usize, 1, 2];
+    order.sort_by(|&i, &j| eig.eigenvalues[i].total_cmp(&eig.eigenvalues[j]));
+    let [least, second, _] = order;
+    // Two planes at angle θ give eigenvalues 0, 1 − cos θ, 1 + cos θ.
+    let planes_deg = (1.0 - eig.eigenvalues[second])
+        .clamp(-1.0, 1.0)
+        .acos()
+        .to_degrees();
+    if planes_deg < MIN_PLANES_ANGLE_DEG {
+        return Err(UshapeError::TiltAlongBeam {
+            angle_deg: planes_deg,
+        });
+    }
+    let b = eig.eigenvectors.column(least).into_owned().normalize();
+    Ok(if b.dot(&l0) < 0.0 { -b } else { b })
 }
 
 /// Solves one loop of 8 edges (time order).
@@ -479,6 +566,52 @@ mod tests {
     }
 
     #[test]
+    fn beam_direction_from_a_flat_and_a_tilted_loop() {
+        // A beam inclined 0.8° out of the horizontal loop plane; loops with a vertical
+        // and a 25°-tilted axis see its line projected along their axis onto z = const.
+        let beam = rot_from_euler_zyx_deg(20.0, 0.8, 0.0) * Vec3::x();
+        let seen = |a: &Vec3| beam - a * (beam.z / a.z);
+        let vertical = Vec3::z();
+        for turn in [65.0, 155.0, 290.0] {
+            let tilted = rot_from_euler_zyx_deg(turn, 25.0, 0.0) * Vec3::z();
+            let b = beam_dir_from_loops(&[(vertical, seen(&vertical)), (tilted, seen(&tilted))])
+                .unwrap();
+            assert!((b - beam).norm() < 1e-12, "turn {turn}: {b:?}");
+            // The flat loop alone misses the inclination by 0.8°, which moves r·|cot φ|.
+            assert!(seen(&vertical).normalize().angle(&beam).to_degrees() > 0.79);
+        }
+        // Tilted towards the beam: both loops see the beam's vertical plane.
+        let along = rot_from_euler_zyx_deg(200.0, 25.0, 0.0) * Vec3::z();
+        assert!(matches!(
+            beam_dir_from_loops(&[(vertical, seen(&vertical)), (along, seen(&along))]),
+            Err(UshapeError::TiltAlongBeam { .. })
+        ));
+        // A third loop tilted across the beam makes it observable again.
+        let across = rot_from_euler_zyx_deg(110.0, 25.0, 0.0) * Vec3::z();
+        let views = [
+            (vertical, seen(&vertical)),
+            (along, seen(&along)),
+            (across, seen(&across)),
+        ];
+        assert!((beam_dir_from_loops(&views).unwrap() - beam).norm() < 1e-9);
+        let near = rot_from_euler_zyx_deg(0.0, 2.0, 0.0) * Vec3::z();
+        assert!(matches!(
+            beam_dir_from_loops(&[(vertical, Vec3::x()), (near, Vec3::x())]),
+            Err(UshapeError::AxesTooClose { .. })
+        ));
+        assert!(matches!(
+            beam_dir_from_loops(&[(vertical, Vec3::z()), (Vec3::x(), Vec3::y())]),
+            Err(UshapeError::LineAlongAxis { .. })
+        ));
+        let nan = Vec3::new(f64::NAN, 0.0, 0.0);
+        assert!(matches!(
+            beam_dir_from_loops(&[(vertical, Vec3::x()), (Vec3::x(), nan)]),
+            Err(UshapeError::NotFinite { .. })
+        ));
+        assert!(beam_dir_from_loops(&[]).is_err());
+    }
+
+    #[test]
     fn tip_by_equation_13() {
         let flange = Pose::new(
             Vec3::new(500.0, 20.0, 600.0),
@@ -501,6 +634,10 @@ mod tests {
                 prop_assert!(r.crossing_flange.iter().all(|x| x.is_finite()));
             }
             let _ = recovery_exact(&Vec3::new(v[0], v[1], v[2]), &Vec3::new(v[3], v[4], v[5]), v[6]);
+            let vec = |i: usize| Vec3::new(v[i], v[i + 1], v[i + 2]);
+            if let Ok(b) = beam_dir_from_loops(&[(vec(0), vec(3)), (vec(6), vec(9)), (vec(12), vec(15))]) {
+                prop_assert!((b.norm() - 1.0).abs() < 1e-9);
+            }
         }
 
         #[test]
