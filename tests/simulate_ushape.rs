@@ -47,7 +47,21 @@ fn ushape_tool_runs_to_a_saved_result_within_its_time() {
 }
 
 #[test]
-#[ignore = "TCP 0.05-0.22 mm off at 300-500 mm/s and 0.06-0.16 mm at 50 mm/s (seeds 1-5, residual delay removed): not the loops' timing, which 50 mm/s barely has; limit 0.05 mm"]
+fn ushape_tool_meets_the_precision_limit_at_50_mm_s() {
+    // Measured 0.008-0.029 mm on seeds 1-3 and 11-13 (robot 0.02 mm repeatability per
+    // motion; the chain's systematic part, beam inclination and offset, timing and
+    // hysteresis of the tips, removed).
+    for seed in [11, 12, 13] {
+        let r = &run("ushape-tool", seed, Some(50.0))[0];
+        assert!(r.ok, "seed {seed}: {}", r.reply);
+        let err = r.position_error_mm.expect("scored");
+        assert!(err <= 0.05, "seed {seed} at 50 mm/s: {err} mm");
+        assert!(r.duration_s <= 60.0, "seed {seed}: {} s", r.duration_s);
+    }
+}
+
+#[test]
+#[ignore = "TCP 0.10-0.30 mm off at 300-500 mm/s (seeds 1-3, 11-13; 0.008-0.029 mm at 50 mm/s): the loops' timing at speed (axis loops 0.03-0.18 mm off the crossing, aim loops 0.01-0.10 mm) and the axis error it gives, times the tips' 10 mm lever from the aim loop; limit 0.05 mm"]
 fn ushape_tool_meets_the_precision_limit_at_full_speed() {
     for seed in [11, 12, 13] {
         for speed in [300.0, 500.0] {

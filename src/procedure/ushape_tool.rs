@@ -6,11 +6,20 @@
 //! gives the flange position with the tilted axis through the crossing, so the lift's
 //! recovery (which assumes exactly that) holds whatever the crossing's height. Without
 //! it the four-point fit returns the rod point the tilts pivoted about, not the tip.
-//! Each `END TIP` takes the flange pose when the last beam cleared during the
-//! lift along the axis, and moves it back along the axis by the exact recovery
-//! ([`ushape::recovery_exact`]: the tip centre is `r·|cot φ|` past the crossing when a beam
-//! at angle `φ` to the axis clears; the larger of the two beams' values, the beam that
-//! clears last). Equation 12, `r·cos(angle)`, is its small-tilt form and is not used.
+//! Each `END TIP` (the tip down through the beams and up again along the rod) takes,
+//! for each beam, the flange pose when it blocked on the way down and when it cleared
+//! on the way up, and moves each back along the axis by the exact recovery
+//! ([`ushape::recovery_exact`]: the tip centre is `r·|cot φ|` past the point where the
+//! axis met the beam, `φ` the angle between axis and beam; `r ∓ h/2` with the
+//! hysteresis `h`). Block and clear see the edges' timing error in opposite directions,
+//! so their mean has none of it; the two beams pass half their 40 µm offset on either
+//! side of the crossing, so the mean of the two beams' tips is the tip at the crossing.
+//! `φ` needs the beams' directions in 3D: a flat loop sees only their projections, and
+//! `|cot φ|` moves by ~1 per radian of a beam's inclination (0.8° of it is 0.09 mm
+//! at r = 6 mm), so each beam's direction is the intersection of the planes its lines
+//! span with the rod axes of loops 1–2 and of the aim loops
+//! ([`ushape::beam_dir_from_loops`]); `FINISH` places every tip again with all the aim
+//! loops. Equation 12, `r·cos(angle)`, is the small-tilt form and is not used.
 //! `FINISH` is the four-point solve over the tips: the TCP in E and the crossing in B.
 //!
 //! Pure state machine: the data arrive in each call's [`Ctx`].
@@ -367,31 +376,47 @@ impl UshapeToolRun {
     /// The beams' 3D directions from every loop so far: each beam's line in the axis
     /// loops (rod along the plane normal) and in each aim loop (rod tilted) spans, with
     /// that loop's rod axis, a plane containing the beam. The flat loops alone miss the
-    /// beams' inclination out of their plane, which moves `r·|cot φ|` by about `1.15·r`
+    /// beams' inclination out of their plane, which moves `r·|cot φ|` by about `r`
     /// per radian; without an aim loop tilted across a beam, that beam's flat direction
     /// is used and the reason is returned.
     fn beam_dirs(&self) -> ([Vec3; 2], Vec<String>) {
         let Some(axis) = self.axis else {
             return ([Vec3::zeros(); 2], vec!["no axis".into()]);
         };
-        let axis_loops = self.loops.get(..AXIS_LOOPS).unwrap_or(&[]);
+        // Loops 1 and 2 run opposite ways about one crossing: a delay of the edge stamps
+        // turns their beam lines opposite ways, so their sum has none of it (loop 3,
+        // one way only, is left out). Likewise each tip's pair of aim loops.
+        let pair = self.loops.get(..2).unwrap_or(&[]);
         let mut out = axis.beam_dirs_b;
         let mut flat = vec![];
         for (beam, dir) in out.iter_mut().enumerate() {
-            let line_flat: Vec3 = axis_loops
-                .iter()
-                .map(|l| l.fix.result.beam_dirs[beam])
-                .map(|d| if d.dot(dir) < 0.0 { -d } else { d })
-                .sum();
+            let aligned = |l: &LoopRec, to: &Vec3| {
+                let d = l.fix.result.beam_dirs[beam];
+                if d.dot(to) < 0.0 {
+                    -d
+                } else {
+                    d
+                }
+            };
+            let reference = *dir;
             let mut views = vec![];
-            if let Some(first) = axis_loops.first() {
-                views.push((first.fix.rot * axis.in_e, line_flat));
+            if let Some(first) = pair.first() {
+                let line: Vec3 = pair.iter().map(|l| aligned(l, &reference)).sum();
+                views.push((first.fix.rot * axis.in_e, line));
             }
             let aims = self.loops.get(AXIS_LOOPS..).unwrap_or(&[]);
-            views.extend(
-                aims.iter()
-                    .map(|l| (l.fix.rot * axis.in_e, l.fix.result.beam_dirs[beam])),
-            );
+            let mut group: Vec<&LoopRec> = vec![];
+            for (i, l) in aims.iter().enumerate() {
+                group.push(l);
+                let same_next = aims.get(i + 1).is_some_and(|n| {
+                    crate::geometry::angle_between_deg(&n.fix.rot, &l.fix.rot) <= AIM_ROT_TOL_DEG
+                });
+                if !same_next {
+                    let line: Vec3 = group.iter().map(|g| aligned(g, &reference)).sum();
+                    views.push((l.fix.rot * axis.in_e, line));
+                    group.clear();
+                }
+            }
             match ushape::beam_dir_from_loops(&views) {
                 Ok(b) => *dir = b,
                 Err(e) => flat.push(format!("beam {}: {e}", beam + 1)),

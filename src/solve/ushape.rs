@@ -19,7 +19,7 @@
 //! the rod's radius for axial positions in `[−r |cot φ|, r |cot φ|]`. The beam is clear
 //! of the rod exactly when `s ≥ r |cot φ|`: that is the recovery. Equation 12,
 //! `cos φ · r`, is its small-tilt form (`sin φ ≈ 1`); at φ = 75° they differ by 3.5 %.
-//! With a 25° tilt, `|cot φ|` moves by about 1.15 per radian of the beam's inclination
+//! With a 25° tilt, `|cot φ|` moves by about 1 per radian of the beam's inclination
 //! out of the loop's plane, so the beams' directions must be known in 3D: a flat loop
 //! sees only their projections; [`beam_dir_from_loops`] adds loops with the rod
 //! tilted.
