@@ -149,6 +149,87 @@ fn run_tip(cell: &mut Cell, k: usize, bump: Vec3) -> Vec3 {
     pos(&cell.ok("END TIP"))
 }
 
+/// The tip down through the crossing and up again along the axis at 20 mm/s, from
+/// 10 mm above to 10 mm below: each beam blocks on the way down when the flat end is
+/// `(r − h/2)·|cot φ|` past the crossing and clears on the way up at `(r + h/2)·|cot φ|`;
+/// every edge is stamped `late_ns` late.
+fn run_tip_down_up(cell: &mut Cell, k: usize, late_ns: Nanos) -> Vec3 {
+    let rot = tip_rot(k);
+    let u_b = rot * axis_e();
+    let cots: Vec<f64> = beam_dirs()
+        .iter()
+        .map(|b| {
+            let cos = u_b.dot(b).abs();
+            cos / (1.0 - cos * cos).sqrt()
+        })
+        .collect();
+    // Height of the flat end above the crossing along the axis, at path parameter s.
+    let height = |s: f64| {
+        if s <= 0.5 {
+            10.0 - 40.0 * s
+        } else {
+            40.0 * s - 30.0
+        }
+    };
+    cell.ok(&format!("BEGIN TIP {}", k + 1));
+    let path = move |s: f64| {
+        let tip = crossing() - u_b * height(s);
+        Pose::new(tip - rot * tcp_e(), rot)
+    };
+    let mut blocked = [false; 2];
+    let mut last: Option<(Nanos, f64)> = None;
+    cell.motion(2000, path, |t, _, c| {
+        let s1 = last.map_or(0.0, |(_, s)| s + 0.0005);
+        if let Some((t0, s0)) = last {
+            let (h0, h1) = (height(s0), height(s1));
+            for (b, cot) in cots.iter().enumerate() {
+                let reach = if blocked[b] {
+                    RADIUS + HYST / 2.0
+                } else {
+                    RADIUS - HYST / 2.0
+                };
+                let at = reach * cot;
+                let crosses = if blocked[b] {
+                    h0 < at && h1 >= at
+                } else {
+                    h0 > at && h1 <= at
+                };
+                if crosses {
+                    let f = (at - h0) / (h1 - h0);
+                    let te = t0 + ((t - t0) as f64 * f) as Nanos + late_ns;
+                    blocked[b] = !blocked[b];
+                    c.edge(te, b as u8 + 1, blocked[b]);
+                }
+            }
+        }
+        last = Some((t, s1));
+    });
+    cell.wait_ms(10);
+    pos(&cell.ok("END TIP"))
+}
+
+/// TCP error of a run whose tips come down and up with edges stamped `late_ns` late.
+fn tcp_error_down_up(late_ns: Nanos) -> f64 {
+    let mut cell = Cell::new(ProcedureConfig::default(), 24);
+    axis_loops(&mut cell);
+    for k in 0..5 {
+        run_tip_down_up(&mut cell, k, late_ns);
+    }
+    let r = cell.send("FINISH");
+    assert!(r.starts_with("OK DONE"), "{r}");
+    (pos(&cell.ok("GET tframe_trans")) - tcp_e()).norm()
+}
+
+#[test]
+fn a_descent_and_a_lift_cancel_the_edges_timing_and_the_hysteresis() {
+    // 3 ms late at 20 mm/s puts each edge 0.06 mm along the motion; down and up it
+    // cancels, and the hysteresis with it.
+    let on_time = tcp_error_down_up(0);
+    let late = tcp_error_down_up(3 * MS);
+    assert!(on_time < 0.01, "on time: {on_time:.4} mm");
+    assert!(late < 0.01, "3 ms late: {late:.4} mm");
+}
+
 fn axis_loops(cell: &mut Cell) {
     cell.ok("START ushape-tool utool1");
     cell.ok(&format!("NOM RADIUS {RADIUS}"));
