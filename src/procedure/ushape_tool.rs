@@ -16,10 +16,11 @@
 //! side of the crossing, so the mean of the two beams' tips is the tip at the crossing.
 //! `φ` needs the beams' directions in 3D: a flat loop sees only their projections, and
 //! `|cot φ|` moves by ~1 per radian of a beam's inclination (0.8° of it is 0.09 mm
-//! at r = 6 mm), so each beam's direction is the intersection of the planes its lines
-//! span with the rod axes of loops 1–2 and of the aim loops
-//! ([`ushape::beam_dir_from_loops`]); `FINISH` places every tip again with all the aim
-//! loops. Equation 12, `r·cos(angle)`, is the small-tilt form and is not used.
+//! at r = 6 mm), so the beams' inclinations come from how the aim loops (rod tilted
+//! four ways) turn each beam's line against loops 1–2, each aim loop's own turn (a
+//! residual delay of the edge stamps) solved with them
+//! ([`ushape::beam_dirs_from_tilted_loops`]); `FINISH` places every tip again with all
+//! the aim loops (an `END TIP` reply uses those so far, the flat directions before two). Equation 12, `r·cos(angle)`, is the small-tilt form and is not used.
 //! `FINISH` is the four-point solve over the tips: the TCP in E and the crossing in B.
 //!
 //! Pure state machine: the data arrive in each call's [`Ctx`].
@@ -373,12 +374,13 @@ impl UshapeToolRun {
         Ok(())
     }
 
-    /// The beams' 3D directions from every loop so far: each beam's line in the axis
-    /// loops (rod along the plane normal) and in each aim loop (rod tilted) spans, with
-    /// that loop's rod axis, a plane containing the beam. The flat loops alone miss the
-    /// beams' inclination out of their plane, which moves `r·|cot φ|` by about `r`
-    /// per radian; without an aim loop tilted across a beam, that beam's flat direction
-    /// is used and the reason is returned.
+    /// The beams' 3D directions from every loop so far: each beam's line in loops 1–2
+    /// (rod along the plane normal) and in each aim orientation (rod tilted, aim loops
+    /// in one orientation summed), solved with each orientation's turn
+    /// ([`ushape::beam_dirs_from_tilted_loops`]). The flat loops alone miss the beams'
+    /// inclination out of their plane, which moves `r·|cot φ|` by about `r` per radian;
+    /// with fewer than two tilts, or tilts that cannot separate the inclinations, the
+    /// flat directions are used and the reason is returned.
     fn beam_dirs(&self) -> ([Vec3; 2], Vec<String>) {
         let Some(axis) = self.axis else {
             return ([Vec3::zeros(); 2], vec!["no axis".into()]);
@@ -387,41 +389,43 @@ impl UshapeToolRun {
         // turns their beam lines opposite ways, so their sum has none of it (loop 3,
         // one way only, is left out). Likewise each tip's pair of aim loops.
         let pair = self.loops.get(..2).unwrap_or(&[]);
-        let mut out = axis.beam_dirs_b;
-        let mut flat = vec![];
-        for (beam, dir) in out.iter_mut().enumerate() {
-            let aligned = |l: &LoopRec, to: &Vec3| {
-                let d = l.fix.result.beam_dirs[beam];
-                if d.dot(to) < 0.0 {
-                    -d
-                } else {
-                    d
-                }
-            };
-            let reference = *dir;
-            let mut views = vec![];
-            if let Some(first) = pair.first() {
-                let line: Vec3 = pair.iter().map(|l| aligned(l, &reference)).sum();
-                views.push((first.fix.rot * axis.in_e, line));
+        let aligned = |l: &LoopRec, beam: usize| {
+            let d = l.fix.result.beam_dirs[beam];
+            if d.dot(&axis.beam_dirs_b[beam]) < 0.0 {
+                -d
+            } else {
+                d
             }
-            let aims = self.loops.get(AXIS_LOOPS..).unwrap_or(&[]);
-            let mut group: Vec<&LoopRec> = vec![];
-            for (i, l) in aims.iter().enumerate() {
-                group.push(l);
-                let same_next = aims.get(i + 1).is_some_and(|n| {
-                    crate::geometry::angle_between_deg(&n.fix.rot, &l.fix.rot) <= AIM_ROT_TOL_DEG
-                });
-                if !same_next {
-                    let line: Vec3 = group.iter().map(|g| aligned(g, &reference)).sum();
-                    views.push((l.fix.rot * axis.in_e, line));
-                    group.clear();
-                }
-            }
-            match ushape::beam_dir_from_loops(&views) {
-                Ok(b) => *dir = b,
-                Err(e) => flat.push(format!("beam {}: {e}", beam + 1)),
+        };
+        let mut flat_lines = axis.beam_dirs_b;
+        if !pair.is_empty() {
+            for (beam, line) in flat_lines.iter_mut().enumerate() {
+                *line = pair.iter().map(|l| aligned(l, beam)).sum();
             }
         }
+        let aims = self.loops.get(AXIS_LOOPS..).unwrap_or(&[]);
+        let mut views = vec![];
+        let mut group: Vec<&LoopRec> = vec![];
+        for (i, l) in aims.iter().enumerate() {
+            group.push(l);
+            let same_next = aims.get(i + 1).is_some_and(|n| {
+                crate::geometry::angle_between_deg(&n.fix.rot, &l.fix.rot) <= AIM_ROT_TOL_DEG
+            });
+            if !same_next {
+                let lines = [0, 1].map(|beam| group.iter().map(|g| aligned(g, beam)).sum());
+                views.push(ushape::TiltedView {
+                    axis: l.fix.rot * axis.in_e,
+                    lines,
+                });
+                group.clear();
+            }
+        }
+        let flat_dirs = flat_lines.map(|l| l.normalize());
+        let (out, flat) =
+            match ushape::beam_dirs_from_tilted_loops(&axis.plane_up_b, &flat_lines, &views) {
+                Ok((dirs, _turns)) => (dirs, vec![]),
+                Err(e) => (flat_dirs, vec![e.to_string()]),
+            };
         (out, flat)
     }
 
@@ -449,7 +453,7 @@ impl UshapeToolRun {
         }
         let (beam_dirs, flat_beams) = self.beam_dirs();
         for why in &flat_beams {
-            tracing::warn!(reason = %why, "beam inclination unobserved: its flat direction is used");
+            tracing::warn!(reason = %why, "beam inclination unobserved: the flat directions are used");
         }
         let mut tips = self.tips.clone();
         for t in &mut tips {

@@ -21,13 +21,15 @@
 //! `cos φ · r`, is its small-tilt form (`sin φ ≈ 1`); at φ = 75° they differ by 3.5 %.
 //! With a 25° tilt, `|cot φ|` moves by about 1 per radian of the beam's inclination
 //! out of the loop's plane, so the beams' directions must be known in 3D: a flat loop
-//! sees only their projections; [`beam_dir_from_loops`] adds loops with the rod
-//! tilted.
+//! sees only their projections; [`beam_dirs_from_tilted_loops`] adds loops with
+//! the rod tilted.
 //!
 //! **A loop's beam line and the rod axis.** The flange positions that put the axis
 //! (unit `a`) through a beam (unit `b`) form the plane spanned by `a` and `b`; a flat
-//! loop sees the line where that plane cuts the loop's plane. Two loops with different
-//! axes give two such planes, and the beam is along their intersection.
+//! loop sees the line where that plane cuts the loop's plane: tilting the rod turns a
+//! beam's line by its inclination times the tilt across it. A delay of the edge stamps
+//! turns a whole loop (both lines) about its centre, so the tilted loops' turns are
+//! solved for with the beams' inclinations.
 //!
 //! Pure: no I/O, no clock.
 
@@ -166,57 +168,101 @@ pub const MIN_AXES_ANGLE_DEG: f64 = 5.0;
 /// The two loops' planes through a beam must differ by this (degrees).
 pub const MIN_PLANES_ANGLE_DEG: f64 = 2.0;
 
-/// A beam's unit direction in 3D from its line in loops run with different rod axes
-/// (see the module documentation): each `(axis, line)` gives the plane of the axis and
-/// the beam line that loop saw, and the beam lies in all of them (least squares: the
-/// direction closest to every plane). The sign follows the first line. Two loops whose
-/// axes differ by 25° and tilt across the beam suffice; loops tilted along the beam
-/// add nothing.
-pub fn beam_dir_from_loops(views: &[(Vec3, Vec3)]) -> Result<Vec3, UshapeError> {
-    let mut normals = Vec::with_capacity(views.len());
-    for (k, (axis, line)) in views.iter().enumerate() {
-        check(axis, || format!("loop {k} axis"))?;
-        check(line, || format!("loop {k} beam line"))?;
-        let (Some(a), Some(l)) = (axis.try_normalize(1e-12), line.try_normalize(1e-12)) else {
-            return Err(UshapeError::Line(LineError::ZeroDirection));
-        };
-        let n = a.cross(&l);
-        let angle_deg = n.norm().min(1.0).asin().to_degrees();
-        if angle_deg < MIN_BEAM_ANGLE_DEG {
-            return Err(UshapeError::LineAlongAxis { angle_deg });
-        }
-        normals.push((a, l, n.normalize()));
-    }
-    let Some((a0, l0, _)) = normals.first().copied() else {
-        return Err(UshapeError::AxesTooClose { angle_deg: 0.0 });
-    };
-    let spread_deg = normals
-        .iter()
-        .map(|(a, _, _)| a0.angle(a).to_degrees())
-        .fold(0.0, f64::max);
-    if spread_deg < MIN_AXES_ANGLE_DEG {
-        return Err(UshapeError::AxesTooClose {
-            angle_deg: spread_deg,
-        });
-    }
-    let scatter: Mat3 = normals.iter().map(|(_, _, n)| n * n.transpose()).sum();
-    let eig = scatter.symmetric_eigen();
-    let mut order = [0usize, 1, 2];
-    order.sort_by(|&i, &j| eig.eigenvalues[i].total_cmp(&eig.eigenvalues[j]));
-    let [least, second, _] = order;
-    // Two planes at angle θ give eigenvalues 0, 1 − cos θ, 1 + cos θ.
-    let planes_deg = (1.0 - eig.eigenvalues[second])
-        .clamp(-1.0, 1.0)
-        .acos()
-        .to_degrees();
-    if planes_deg < MIN_PLANES_ANGLE_DEG {
-        return Err(UshapeError::TiltAlongBeam {
-            angle_deg: planes_deg,
-        });
-    }
-    let b = eig.eigenvectors.column(least).into_owned().normalize();
-    Ok(if b.dot(&l0) < 0.0 { -b } else { b })
+/// One loop with the rod tilted, for [`beam_dirs_from_tilted_loops`]: its rod axis and
+/// the two beams' lines it saw (B).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TiltedView {
+    /// The rod axis during the loop (either sense).
+    pub axis: Vec3,
+    /// Beam 1's and beam 2's lines in flange-position space.
+    pub lines: [Vec3; 2],
 }
+
+/// The two beams' 3D directions from their lines in flat loops (`flat`, free of any
+/// turn: e.g. the sum of two opposite loops) and in loops with the rod tilted, each of
+/// which may be turned about the loop plane's normal `normal` by an unknown angle (a
+/// delay of the edge stamps turns a loop's answer about its centre by `v·δ/R`).
+///
+/// A beam inclined `δ` out of the plane turns its line in a loop with axis `a` by
+/// `−δ (a_h·m)/(a·n)` (`a_h` the axis's part in the plane, `m` the in-plane normal of
+/// the beam); the loop's own turn `θ` adds to both beams. Least squares over the views
+/// for `δ₁, δ₂` and each `θ`: at least two tilts, not all along one beam. Returns the
+/// directions and each view's turn (rad).
+pub fn beam_dirs_from_tilted_loops(
+    normal: &Vec3,
+    flat: &[Vec3; 2],
+    views: &[TiltedView],
+) -> Result<([Vec3; 2], Vec<f64>), UshapeError> {
+    check(normal, || "loop plane normal".into())?;
+    let Some(n) = normal.try_normalize(1e-12) else {
+        return Err(UshapeError::Line(LineError::ZeroDirection));
+    };
+    let mut b_h = [Vec3::zeros(); 2];
+    for (i, f) in flat.iter().enumerate() {
+        check(f, || format!("beam {} flat line", i + 1))?;
+        let in_plane = f - n * n.dot(f);
+        b_h[i] = in_plane
+            .try_normalize(1e-9)
+            .ok_or(UshapeError::Line(LineError::ZeroDirection))?;
+    }
+    if views.len() < 2 {
+        return Err(UshapeError::AxesTooClose { angle_deg: 0.0 });
+    }
+    let cols = 2 + views.len();
+    let mut a = nalgebra::DMatrix::<f64>::zeros(2 * views.len(), cols);
+    let mut y = nalgebra::DVector::<f64>::zeros(2 * views.len());
+    let mut max_tilt_deg = 0.0f64;
+    for (k, v) in views.iter().enumerate() {
+        check(&v.axis, || format!("view {k} axis"))?;
+        let ax = v
+            .axis
+            .try_normalize(1e-12)
+            .ok_or(UshapeError::Line(LineError::ZeroDirection))?;
+        let an = ax.dot(&n);
+        if an.abs() < 0.5 {
+            return Err(UshapeError::LineAlongAxis {
+                angle_deg: an.abs().acos().to_degrees(),
+            });
+        }
+        max_tilt_deg = max_tilt_deg.max(an.abs().min(1.0).acos().to_degrees());
+        let a_h = ax - n * an;
+        for (i, line) in v.lines.iter().enumerate() {
+            check(line, || format!("view {k} beam {} line", i + 1))?;
+            let m = n.cross(&b_h[i]);
+            let l = line - n * n.dot(line);
+            let l = if l.dot(&b_h[i]) < 0.0 { -l } else { l };
+            let row = 2 * k + i;
+            y[row] = l.dot(&m).atan2(l.dot(&b_h[i]));
+            a[(row, i)] = -a_h.dot(&m) / an;
+            a[(row, 2 + k)] = 1.0;
+        }
+    }
+    if max_tilt_deg < MIN_AXES_ANGLE_DEG {
+        return Err(UshapeError::AxesTooClose {
+            angle_deg: max_tilt_deg,
+        });
+    }
+    let svd = a.clone().svd(true, true);
+    let smax = svd.singular_values.max();
+    let smin = svd.singular_values.min();
+    // The inclination of a beam is seen only through how its turn differs from the
+    // other beam's across the tilts.
+    if !(smax > 0.0) || smin / smax < MIN_VIEW_CONDITION {
+        return Err(UshapeError::TiltAlongBeam {
+            angle_deg: (smin / smax.max(1e-300)).asin().to_degrees(),
+        });
+    }
+    let x = svd
+        .solve(&y, 1e-12)
+        .map_err(|_| UshapeError::TiltAlongBeam { angle_deg: 0.0 })?;
+    let dirs = [0, 1].map(|i| (b_h[i] + n * x[i]).normalize());
+    let turns = (0..views.len()).map(|k| x[2 + k]).collect();
+    Ok((dirs, turns))
+}
+
+/// The tilted views must separate the beams' inclinations from the loops' turns: the
+/// smallest singular value of the design over the largest.
+pub const MIN_VIEW_CONDITION: f64 = 0.02;
 
 /// Solves one loop of 8 edges (time order).
 pub fn solve_loop(edges: &[LoopEdge]) -> Result<LoopResult, UshapeError> {
@@ -566,49 +612,60 @@ mod tests {
     }
 
     #[test]
-    fn beam_direction_from_a_flat_and_a_tilted_loop() {
-        // A beam inclined 0.8° out of the horizontal loop plane; loops with a vertical
-        // and a 25°-tilted axis see its line projected along their axis onto z = const.
-        let beam = rot_from_euler_zyx_deg(20.0, 0.8, 0.0) * Vec3::x();
-        let seen = |a: &Vec3| beam - a * (beam.z / a.z);
-        let vertical = Vec3::z();
-        for turn in [65.0, 155.0, 290.0] {
-            let tilted = rot_from_euler_zyx_deg(turn, 25.0, 0.0) * Vec3::z();
-            let b = beam_dir_from_loops(&[(vertical, seen(&vertical)), (tilted, seen(&tilted))])
-                .unwrap();
-            assert!((b - beam).norm() < 1e-12, "turn {turn}: {b:?}");
-            // The flat loop alone misses the inclination by 0.8°, which moves r·|cot φ|.
-            assert!(seen(&vertical).normalize().angle(&beam).to_degrees() > 0.79);
+    fn beam_directions_from_tilted_loops_that_are_turned() {
+        // Beams inclined 0.8° and −0.5°; four loops tilted 25° four ways, each turned
+        // by its own timing angle about the normal (both beams alike).
+        let beams = [
+            rot_from_euler_zyx_deg(45.0, 0.8, 0.0) * Vec3::x(),
+            rot_from_euler_zyx_deg(-45.0, -0.5, 0.0) * Vec3::x(),
+        ];
+        let seen = |a: &Vec3, b: &Vec3, turn: f64| {
+            let l = b - a * (b.z / a.z);
+            rot_from_euler_zyx_deg(turn, 0.0, 0.0) * l
+        };
+        let flat = beams.map(|b| seen(&Vec3::z(), &b, 0.0));
+        let turns = [0.3, -0.2, 0.5, 0.1];
+        let views: Vec<TiltedView> = (0..4)
+            .map(|k| {
+                let axis = rot_from_euler_zyx_deg(90.0 * k as f64, 25.0, 0.0) * Vec3::z();
+                TiltedView {
+                    axis,
+                    lines: beams.map(|b| seen(&axis, &b, turns[k])),
+                }
+            })
+            .collect();
+        let (dirs, found) = beam_dirs_from_tilted_loops(&Vec3::z(), &flat, &views).unwrap();
+        for (d, b) in dirs.iter().zip(beams) {
+            // Linearised in the inclination: within 1e-4 rad at 0.8°.
+            assert!(d.angle(&b) < 1e-4, "{d:?} vs {b:?}");
+            assert!(d.angle(&(b - Vec3::z() * b.z)) > 0.004, "not flattened");
         }
-        // Tilted towards the beam: both loops see the beam's vertical plane.
-        let along = rot_from_euler_zyx_deg(200.0, 25.0, 0.0) * Vec3::z();
+        for (t, want) in found.iter().zip(turns) {
+            assert!((t - want.to_radians()).abs() < 1e-4, "{t} vs {want}");
+        }
+        // One tilt cannot separate the inclinations from its turn.
+        assert!(beam_dirs_from_tilted_loops(&Vec3::z(), &flat, &views[..1]).is_err());
+        // Two tilts along one beam, both ways: only that beam's direction is seen.
+        let along: Vec<TiltedView> = [45.0, 225.0]
+            .iter()
+            .map(|yaw| {
+                let axis = rot_from_euler_zyx_deg(*yaw, 25.0, 0.0) * Vec3::z();
+                TiltedView {
+                    axis,
+                    lines: beams.map(|b| seen(&axis, &b, 0.0)),
+                }
+            })
+            .collect();
         assert!(matches!(
-            beam_dir_from_loops(&[(vertical, seen(&vertical)), (along, seen(&along))]),
+            beam_dirs_from_tilted_loops(&Vec3::z(), &flat, &along),
             Err(UshapeError::TiltAlongBeam { .. })
         ));
-        // A third loop tilted across the beam makes it observable again.
-        let across = rot_from_euler_zyx_deg(110.0, 25.0, 0.0) * Vec3::z();
-        let views = [
-            (vertical, seen(&vertical)),
-            (along, seen(&along)),
-            (across, seen(&across)),
-        ];
-        assert!((beam_dir_from_loops(&views).unwrap() - beam).norm() < 1e-9);
-        let near = rot_from_euler_zyx_deg(0.0, 2.0, 0.0) * Vec3::z();
+        let mut bad = views.clone();
+        bad[2].lines[1].x = f64::NAN;
         assert!(matches!(
-            beam_dir_from_loops(&[(vertical, Vec3::x()), (near, Vec3::x())]),
-            Err(UshapeError::AxesTooClose { .. })
-        ));
-        assert!(matches!(
-            beam_dir_from_loops(&[(vertical, Vec3::z()), (Vec3::x(), Vec3::y())]),
-            Err(UshapeError::LineAlongAxis { .. })
-        ));
-        let nan = Vec3::new(f64::NAN, 0.0, 0.0);
-        assert!(matches!(
-            beam_dir_from_loops(&[(vertical, Vec3::x()), (Vec3::x(), nan)]),
+            beam_dirs_from_tilted_loops(&Vec3::z(), &flat, &bad),
             Err(UshapeError::NotFinite { .. })
         ));
-        assert!(beam_dir_from_loops(&[]).is_err());
     }
 
     #[test]
@@ -635,8 +692,13 @@ mod tests {
             }
             let _ = recovery_exact(&Vec3::new(v[0], v[1], v[2]), &Vec3::new(v[3], v[4], v[5]), v[6]);
             let vec = |i: usize| Vec3::new(v[i], v[i + 1], v[i + 2]);
-            if let Ok(b) = beam_dir_from_loops(&[(vec(0), vec(3)), (vec(6), vec(9)), (vec(12), vec(15))]) {
-                prop_assert!((b.norm() - 1.0).abs() < 1e-9);
+            let views = [
+                TiltedView { axis: vec(6), lines: [vec(9), vec(12)] },
+                TiltedView { axis: vec(15), lines: [vec(18), vec(21)] },
+            ];
+            if let Ok((dirs, turns)) = beam_dirs_from_tilted_loops(&vec(0), &[vec(3), vec(9)], &views) {
+                prop_assert!(dirs.iter().all(|d| (d.norm() - 1.0).abs() < 1e-9));
+                prop_assert!(turns.iter().all(|t| t.is_finite()));
             }
         }
 
