@@ -2,8 +2,9 @@
 //! the edge pipeline, the virtual controller running the sequences), on fixed seeds.
 //!
 //! The limits are the issue's: ushape-tool within 0.05 mm of the true rod TCP in 60 s,
-//! ushape-object within 0.05 mm and 0.1° in 30 s. The precision tests are ignored until
-//! the chain meets them (figures in docs/virtual-cell.md); the runs themselves are checked.
+//! ushape-object within 0.05 mm and 0.1° in 30 s. ushape-tool meets its limit at 50 mm/s;
+//! the tests at the loops' full speed are ignored until the chain meets them there
+//! (figures in their reasons); the runs themselves are checked.
 
 use cellcal::cli::simulate::{simulate, SimulateArgs};
 use cellcal::sim::cell::ProcedureReport;
@@ -48,9 +49,9 @@ fn ushape_tool_runs_to_a_saved_result_within_its_time() {
 
 #[test]
 fn ushape_tool_meets_the_precision_limit_at_50_mm_s() {
-    // Measured 0.008-0.029 mm on seeds 1-3 and 11-13 (robot 0.02 mm repeatability per
-    // motion; the chain's systematic part, beam inclination and offset, timing and
-    // hysteresis of the tips, removed).
+    // Measured 0.013-0.043 mm on seeds 1-3 and 11-13 (was 0.09-0.16 mm): the beams'
+    // inclination, their 40 µm offset, the tips' edge timing and the hysteresis are
+    // removed; what is left is the robot's 0.02 mm repeatability per motion.
     for seed in [11, 12, 13] {
         let r = &run("ushape-tool", seed, Some(50.0))[0];
         assert!(r.ok, "seed {seed}: {}", r.reply);
@@ -61,7 +62,7 @@ fn ushape_tool_meets_the_precision_limit_at_50_mm_s() {
 }
 
 #[test]
-#[ignore = "TCP 0.10-0.30 mm off at 300-500 mm/s (seeds 1-3, 11-13; 0.008-0.029 mm at 50 mm/s): the loops' timing at speed (axis loops 0.03-0.18 mm off the crossing, aim loops 0.01-0.10 mm) and the axis error it gives, times the tips' 10 mm lever from the aim loop; limit 0.05 mm"]
+#[ignore = "TCP 0.03-0.24 mm off at 300-500 mm/s (seeds 1-3, 11-13; main 0.04-0.25), 0.013-0.043 mm at 50 mm/s: the loops' timing at speed (axis loops 0.03-0.18 mm off the crossing, aim loops 0.01-0.10 mm) and the rod-axis error it gives, times the tips' ~10 mm lever from the aim loop; limit 0.05 mm"]
 fn ushape_tool_meets_the_precision_limit_at_full_speed() {
     for seed in [11, 12, 13] {
         for speed in [300.0, 500.0] {
@@ -96,7 +97,7 @@ fn ushape_object_runs_after_its_prerequisite_within_its_time() {
 }
 
 #[test]
-#[ignore = "tip 0.15-0.17 mm, axis 0.24-0.35 deg off (seeds 1-3, none refused since loop 3 runs opposite and the residual delay is removed); the tip inherits the ushape-tool crossing's 0.06-0.19 mm; limit 0.05 mm, 0.1 deg"]
+#[ignore = "tip 0.03-0.31 mm, axis 0.08-0.55 deg at 400 mm/s (seeds 1-3, 11-12), 0.02-0.08 mm and 0.01-0.08 deg at 50 mm/s (main 0.09-0.15 mm): the object's own loops at speed and the ushape-tool crossing (0.02-0.19 mm at 400 mm/s); limit 0.05 mm, 0.1 deg"]
 fn ushape_object_meets_its_limits() {
     for seed in [11, 12] {
         let reports = run("ushape-object", seed, Some(400.0));
