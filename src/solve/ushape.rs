@@ -33,7 +33,7 @@
 //!
 //! Pure: no I/O, no clock.
 
-use crate::geometry::{Mat3, Pose, Vec3};
+use crate::geometry::{Pose, Vec3};
 use crate::solve::lines::{closest_points, Line3, LineError};
 
 /// One beam edge of a loop, in time order.
@@ -247,7 +247,7 @@ pub fn beam_dirs_from_tilted_loops(
     let smin = svd.singular_values.min();
     // The inclination of a beam is seen only through how its turn differs from the
     // other beam's across the tilts.
-    if !(smax > 0.0) || smin / smax < MIN_VIEW_CONDITION {
+    if smax.is_nan() || smax <= 0.0 || smin / smax < MIN_VIEW_CONDITION {
         return Err(UshapeError::TiltAlongBeam {
             angle_deg: (smin / smax.max(1e-300)).asin().to_degrees(),
         });
