@@ -119,24 +119,24 @@ pub enum UshapeError {
         /// The angle.
         angle_deg: f64,
     },
-    /// The two loops' rod axes are too close to separate a beam's inclination.
-    #[error("the two loops' rod axes are {angle_deg:.2}° apart (need ≥ {MIN_AXES_ANGLE_DEG}°): the beam's inclination out of the loop plane is unobservable")]
+    /// Fewer than two tilted loops, or none tilted enough, to see the beams' inclination.
+    #[error("{views} tilted loop(s), the most tilted {angle_deg:.2}° (need two, one ≥ {MIN_AXES_ANGLE_DEG}°): the beams' inclination out of the loop plane is unobservable")]
     AxesTooClose {
-        /// Their angle.
+        /// How many tilted loops were given.
+        views: usize,
+        /// The largest tilt from the loop plane's normal.
         angle_deg: f64,
     },
-    /// The rod was tilted (nearly) towards a beam: both loops' planes through that beam
-    /// coincide and its inclination is unobservable.
-    #[error("the two loops' planes through the beam are {angle_deg:.2}° apart (need ≥ {MIN_PLANES_ANGLE_DEG}°): the rod was tilted along the beam, whose inclination is then unobservable")]
+    /// The tilts cannot tell a beam's inclination from the loops' turns (e.g. all along
+    /// one beam).
+    #[error("the tilted loops cannot separate the beams' inclinations from their turns (condition {condition:.4}, need ≥ {MIN_VIEW_CONDITION}): tilt the rod across both beams")]
     TiltAlongBeam {
-        /// The planes' angle.
-        angle_deg: f64,
+        /// Smallest over largest singular value of the least-squares design.
+        condition: f64,
     },
-    /// A loop's beam line lies along that loop's rod axis.
-    #[error(
-        "a loop's beam line is {angle_deg:.2}° from its rod axis: the beam's plane is undefined"
-    )]
-    LineAlongAxis {
+    /// A tilted loop's rod axis is too far from the loop plane's normal.
+    #[error("a tilted loop's rod axis is {angle_deg:.2}° from the loop plane's normal (60° max)")]
+    AxisOffNormal {
         /// The angle.
         angle_deg: f64,
     },
@@ -163,10 +163,9 @@ pub struct LoopResult {
     pub chords_mm: [[f64; 2]; 2],
 }
 
-/// Two loops' rod axes must differ by this (degrees) to give a beam's 3D direction.
+/// The most tilted loop must be this far from the loop plane's normal (degrees) to
+/// show the beams' inclination.
 pub const MIN_AXES_ANGLE_DEG: f64 = 5.0;
-/// The two loops' planes through a beam must differ by this (degrees).
-pub const MIN_PLANES_ANGLE_DEG: f64 = 2.0;
 
 /// One loop with the rod tilted, for [`beam_dirs_from_tilted_loops`]: its rod axis and
 /// the two beams' lines it saw (B).
@@ -206,7 +205,10 @@ pub fn beam_dirs_from_tilted_loops(
             .ok_or(UshapeError::Line(LineError::ZeroDirection))?;
     }
     if views.len() < 2 {
-        return Err(UshapeError::AxesTooClose { angle_deg: 0.0 });
+        return Err(UshapeError::AxesTooClose {
+            views: views.len(),
+            angle_deg: 0.0,
+        });
     }
     let cols = 2 + views.len();
     let mut a = nalgebra::DMatrix::<f64>::zeros(2 * views.len(), cols);
@@ -220,7 +222,7 @@ pub fn beam_dirs_from_tilted_loops(
             .ok_or(UshapeError::Line(LineError::ZeroDirection))?;
         let an = ax.dot(&n);
         if an.abs() < 0.5 {
-            return Err(UshapeError::LineAlongAxis {
+            return Err(UshapeError::AxisOffNormal {
                 angle_deg: an.abs().acos().to_degrees(),
             });
         }
@@ -239,6 +241,7 @@ pub fn beam_dirs_from_tilted_loops(
     }
     if max_tilt_deg < MIN_AXES_ANGLE_DEG {
         return Err(UshapeError::AxesTooClose {
+            views: views.len(),
             angle_deg: max_tilt_deg,
         });
     }
@@ -249,12 +252,12 @@ pub fn beam_dirs_from_tilted_loops(
     // other beam's across the tilts.
     if smax.is_nan() || smax <= 0.0 || smin / smax < MIN_VIEW_CONDITION {
         return Err(UshapeError::TiltAlongBeam {
-            angle_deg: (smin / smax.max(1e-300)).asin().to_degrees(),
+            condition: smin / smax.max(1e-300),
         });
     }
     let x = svd
         .solve(&y, 1e-12)
-        .map_err(|_| UshapeError::TiltAlongBeam { angle_deg: 0.0 })?;
+        .map_err(|_| UshapeError::TiltAlongBeam { condition: 0.0 })?;
     let dirs = [0, 1].map(|i| (b_h[i] + n * x[i]).normalize());
     let turns = (0..views.len()).map(|k| x[2 + k]).collect();
     Ok((dirs, turns))
@@ -644,7 +647,10 @@ mod tests {
             assert!((t - want.to_radians()).abs() < 1e-4, "{t} vs {want}");
         }
         // One tilt cannot separate the inclinations from its turn.
-        assert!(beam_dirs_from_tilted_loops(&Vec3::z(), &flat, &views[..1]).is_err());
+        assert!(matches!(
+            beam_dirs_from_tilted_loops(&Vec3::z(), &flat, &views[..1]),
+            Err(UshapeError::AxesTooClose { views: 1, .. })
+        ));
         // Two tilts along one beam, both ways: only that beam's direction is seen.
         let along: Vec<TiltedView> = [45.0, 225.0]
             .iter()
