@@ -143,7 +143,7 @@ fn set_from_pos(seq: &mut Sequence, name: &str, pos_var: &str, rot: RotSrc) -> S
 }
 
 /// ushape-tool: loops 1–3 (axis), then for each of K = 4 tilts an aim loop (4–7) and a
-/// TIP lift through the crossing from the aimed position.
+/// TIP: down through the crossing to the aimed position and up again.
 pub(super) fn ushape_tool(n: &SequenceNominal) -> Result<Sequence, SequenceError> {
     let home = rot("home_rot", n.home_rot)?;
     let crossing = vec3("utool.crossing", n.utool.crossing)?;
