@@ -19,6 +19,17 @@
 //! the rod's radius for axial positions in `[−r |cot φ|, r |cot φ|]`. The beam is clear
 //! of the rod exactly when `s ≥ r |cot φ|`: that is the recovery. Equation 12,
 //! `cos φ · r`, is its small-tilt form (`sin φ ≈ 1`); at φ = 75° they differ by 3.5 %.
+//! With a 25° tilt, `|cot φ|` moves by about 1 per radian of the beam's inclination
+//! out of the loop's plane, so the beams' directions must be known in 3D: a flat loop
+//! sees only their projections; [`beam_dirs_from_tilted_loops`] adds loops with
+//! the rod tilted.
+//!
+//! **A loop's beam line and the rod axis.** The flange positions that put the axis
+//! (unit `a`) through a beam (unit `b`) form the plane spanned by `a` and `b`; a flat
+//! loop sees the line where that plane cuts the loop's plane: tilting the rod turns a
+//! beam's line by its inclination times the tilt across it. A delay of the edge stamps
+//! turns a whole loop (both lines) about its centre, so the tilted loops' turns are
+//! solved for with the beams' inclinations.
 //!
 //! Pure: no I/O, no clock.
 
@@ -108,6 +119,27 @@ pub enum UshapeError {
         /// The angle.
         angle_deg: f64,
     },
+    /// Fewer than two tilted loops, or none tilted enough, to see the beams' inclination.
+    #[error("{views} tilted loop(s), the most tilted {angle_deg:.2}° (need two, one ≥ {MIN_AXES_ANGLE_DEG}°): the beams' inclination out of the loop plane is unobservable")]
+    AxesTooClose {
+        /// How many tilted loops were given.
+        views: usize,
+        /// The largest tilt from the loop plane's normal.
+        angle_deg: f64,
+    },
+    /// The tilts cannot tell a beam's inclination from the loops' turns (e.g. all along
+    /// one beam).
+    #[error("the tilted loops cannot separate the beams' inclinations from their turns (condition {condition:.4}, need ≥ {MIN_VIEW_CONDITION}): tilt the rod across both beams")]
+    TiltAlongBeam {
+        /// Smallest over largest singular value of the least-squares design.
+        condition: f64,
+    },
+    /// A tilted loop's rod axis is too far from the loop plane's normal.
+    #[error("a tilted loop's rod axis is {angle_deg:.2}° from the loop plane's normal (60° max)")]
+    AxisOffNormal {
+        /// The angle.
+        angle_deg: f64,
+    },
     /// A line computation failed.
     #[error("{0}")]
     Line(#[from] LineError),
@@ -130,6 +162,110 @@ pub struct LoopResult {
     /// rod's diameter over the crossing angle (a check on the rod and the timing).
     pub chords_mm: [[f64; 2]; 2],
 }
+
+/// The most tilted loop must be this far from the loop plane's normal (degrees) to
+/// show the beams' inclination.
+pub const MIN_AXES_ANGLE_DEG: f64 = 5.0;
+
+/// One loop with the rod tilted, for [`beam_dirs_from_tilted_loops`]: its rod axis and
+/// the two beams' lines it saw (B).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TiltedView {
+    /// The rod axis during the loop (either sense).
+    pub axis: Vec3,
+    /// Beam 1's and beam 2's lines in flange-position space.
+    pub lines: [Vec3; 2],
+}
+
+/// The two beams' 3D directions from their lines in flat loops (`flat`, free of any
+/// turn: e.g. the sum of two opposite loops) and in loops with the rod tilted, each of
+/// which may be turned about the loop plane's normal `normal` by an unknown angle (a
+/// delay of the edge stamps turns a loop's answer about its centre by `v·δ/R`).
+///
+/// A beam inclined `δ` out of the plane turns its line in a loop with axis `a` by
+/// `−δ (a_h·m)/(a·n)` (`a_h` the axis's part in the plane, `m` the in-plane normal of
+/// the beam); the loop's own turn `θ` adds to both beams. Least squares over the views
+/// for `δ₁, δ₂` and each `θ`: at least two tilts, not all along one beam. Returns the
+/// directions and each view's turn (rad).
+pub fn beam_dirs_from_tilted_loops(
+    normal: &Vec3,
+    flat: &[Vec3; 2],
+    views: &[TiltedView],
+) -> Result<([Vec3; 2], Vec<f64>), UshapeError> {
+    check(normal, || "loop plane normal".into())?;
+    let Some(n) = normal.try_normalize(1e-12) else {
+        return Err(UshapeError::Line(LineError::ZeroDirection));
+    };
+    let mut b_h = [Vec3::zeros(); 2];
+    for (i, f) in flat.iter().enumerate() {
+        check(f, || format!("beam {} flat line", i + 1))?;
+        let in_plane = f - n * n.dot(f);
+        b_h[i] = in_plane
+            .try_normalize(1e-9)
+            .ok_or(UshapeError::Line(LineError::ZeroDirection))?;
+    }
+    if views.len() < 2 {
+        return Err(UshapeError::AxesTooClose {
+            views: views.len(),
+            angle_deg: 0.0,
+        });
+    }
+    let cols = 2 + views.len();
+    let mut a = nalgebra::DMatrix::<f64>::zeros(2 * views.len(), cols);
+    let mut y = nalgebra::DVector::<f64>::zeros(2 * views.len());
+    let mut max_tilt_deg = 0.0f64;
+    for (k, v) in views.iter().enumerate() {
+        check(&v.axis, || format!("view {k} axis"))?;
+        let ax = v
+            .axis
+            .try_normalize(1e-12)
+            .ok_or(UshapeError::Line(LineError::ZeroDirection))?;
+        let an = ax.dot(&n);
+        if an.abs() < 0.5 {
+            return Err(UshapeError::AxisOffNormal {
+                angle_deg: an.abs().acos().to_degrees(),
+            });
+        }
+        max_tilt_deg = max_tilt_deg.max(an.abs().min(1.0).acos().to_degrees());
+        let a_h = ax - n * an;
+        for (i, line) in v.lines.iter().enumerate() {
+            check(line, || format!("view {k} beam {} line", i + 1))?;
+            let m = n.cross(&b_h[i]);
+            let l = line - n * n.dot(line);
+            let l = if l.dot(&b_h[i]) < 0.0 { -l } else { l };
+            let row = 2 * k + i;
+            y[row] = l.dot(&m).atan2(l.dot(&b_h[i]));
+            a[(row, i)] = -a_h.dot(&m) / an;
+            a[(row, 2 + k)] = 1.0;
+        }
+    }
+    if max_tilt_deg < MIN_AXES_ANGLE_DEG {
+        return Err(UshapeError::AxesTooClose {
+            views: views.len(),
+            angle_deg: max_tilt_deg,
+        });
+    }
+    let svd = a.clone().svd(true, true);
+    let smax = svd.singular_values.max();
+    let smin = svd.singular_values.min();
+    // The inclination of a beam is seen only through how its turn differs from the
+    // other beam's across the tilts.
+    if smax.is_nan() || smax <= 0.0 || smin / smax < MIN_VIEW_CONDITION {
+        return Err(UshapeError::TiltAlongBeam {
+            condition: smin / smax.max(1e-300),
+        });
+    }
+    let x = svd
+        .solve(&y, 1e-12)
+        .map_err(|_| UshapeError::TiltAlongBeam { condition: 0.0 })?;
+    let dirs = [0, 1].map(|i| (b_h[i] + n * x[i]).normalize());
+    let turns = (0..views.len()).map(|k| x[2 + k]).collect();
+    Ok((dirs, turns))
+}
+
+/// The tilted views must separate the beams' inclinations from the loops' turns: the
+/// smallest singular value of the design over the largest.
+pub const MIN_VIEW_CONDITION: f64 = 0.02;
 
 /// Solves one loop of 8 edges (time order).
 pub fn solve_loop(edges: &[LoopEdge]) -> Result<LoopResult, UshapeError> {
@@ -479,6 +615,66 @@ mod tests {
     }
 
     #[test]
+    fn beam_directions_from_tilted_loops_that_are_turned() {
+        // Beams inclined 0.8° and −0.5°; four loops tilted 25° four ways, each turned
+        // by its own timing angle about the normal (both beams alike).
+        let beams = [
+            rot_from_euler_zyx_deg(45.0, 0.8, 0.0) * Vec3::x(),
+            rot_from_euler_zyx_deg(-45.0, -0.5, 0.0) * Vec3::x(),
+        ];
+        let seen = |a: &Vec3, b: &Vec3, turn: f64| {
+            let l = b - a * (b.z / a.z);
+            rot_from_euler_zyx_deg(turn, 0.0, 0.0) * l
+        };
+        let flat = beams.map(|b| seen(&Vec3::z(), &b, 0.0));
+        let turns = [0.3, -0.2, 0.5, 0.1];
+        let views: Vec<TiltedView> = (0..4)
+            .map(|k| {
+                let axis = rot_from_euler_zyx_deg(90.0 * k as f64, 25.0, 0.0) * Vec3::z();
+                TiltedView {
+                    axis,
+                    lines: beams.map(|b| seen(&axis, &b, turns[k])),
+                }
+            })
+            .collect();
+        let (dirs, found) = beam_dirs_from_tilted_loops(&Vec3::z(), &flat, &views).unwrap();
+        for (d, b) in dirs.iter().zip(beams) {
+            // Linearised in the inclination: within 1e-4 rad at 0.8°.
+            assert!(d.angle(&b) < 1e-4, "{d:?} vs {b:?}");
+            assert!(d.angle(&(b - Vec3::z() * b.z)) > 0.004, "not flattened");
+        }
+        for (t, want) in found.iter().zip(turns) {
+            assert!((t - want.to_radians()).abs() < 1e-4, "{t} vs {want}");
+        }
+        // One tilt cannot separate the inclinations from its turn.
+        assert!(matches!(
+            beam_dirs_from_tilted_loops(&Vec3::z(), &flat, &views[..1]),
+            Err(UshapeError::AxesTooClose { views: 1, .. })
+        ));
+        // Two tilts along one beam, both ways: only that beam's direction is seen.
+        let along: Vec<TiltedView> = [45.0, 225.0]
+            .iter()
+            .map(|yaw| {
+                let axis = rot_from_euler_zyx_deg(*yaw, 25.0, 0.0) * Vec3::z();
+                TiltedView {
+                    axis,
+                    lines: beams.map(|b| seen(&axis, &b, 0.0)),
+                }
+            })
+            .collect();
+        assert!(matches!(
+            beam_dirs_from_tilted_loops(&Vec3::z(), &flat, &along),
+            Err(UshapeError::TiltAlongBeam { .. })
+        ));
+        let mut bad = views.clone();
+        bad[2].lines[1].x = f64::NAN;
+        assert!(matches!(
+            beam_dirs_from_tilted_loops(&Vec3::z(), &flat, &bad),
+            Err(UshapeError::NotFinite { .. })
+        ));
+    }
+
+    #[test]
     fn tip_by_equation_13() {
         let flange = Pose::new(
             Vec3::new(500.0, 20.0, 600.0),
@@ -501,6 +697,15 @@ mod tests {
                 prop_assert!(r.crossing_flange.iter().all(|x| x.is_finite()));
             }
             let _ = recovery_exact(&Vec3::new(v[0], v[1], v[2]), &Vec3::new(v[3], v[4], v[5]), v[6]);
+            let vec = |i: usize| Vec3::new(v[i], v[i + 1], v[i + 2]);
+            let views = [
+                TiltedView { axis: vec(6), lines: [vec(9), vec(12)] },
+                TiltedView { axis: vec(15), lines: [vec(18), vec(21)] },
+            ];
+            if let Ok((dirs, turns)) = beam_dirs_from_tilted_loops(&vec(0), &[vec(3), vec(9)], &views) {
+                prop_assert!(dirs.iter().all(|d| (d.norm() - 1.0).abs() < 1e-9));
+                prop_assert!(turns.iter().all(|t| t.is_finite()));
+            }
         }
 
         #[test]
