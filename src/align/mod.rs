@@ -11,10 +11,12 @@
 //! not observable, so the configured `link_delay_ms` is subtracted, and a residual delay
 //! estimated from opposite passes ([`estimate_residual_delay`]) can be set on top.
 
+pub mod arc;
 pub mod delay;
 pub mod interp;
 pub mod offset;
 
+pub use arc::{ArcError, ArcMotion};
 pub use delay::{
     estimate_delay_from_chords, estimate_residual_delay, ChordDelay, ChordObservation,
     DelayEstimate, PassObservation,
@@ -46,6 +48,10 @@ pub struct AlignConfig {
     /// Resolution of the controller's stamps, ms (`ClkRead \\HighRes`: 1). A stamp is
     /// truncated, so the pose it tags was, on average, taken half a resolution later.
     pub stamp_resolution_ms: f64,
+    /// Largest rate difference of the controller's and the local clock the offset fit
+    /// may find, ppm (quartz clocks: tens of ppm). Bounds the fitted drift over a short
+    /// window, where the link's jitter would otherwise pass for one.
+    pub max_drift_ppm: f64,
 }
 
 impl Default for AlignConfig {
@@ -57,6 +63,7 @@ impl Default for AlignConfig {
             offset_window_s: 60.0,
             min_offset_samples: 10,
             stamp_resolution_ms: 1.0,
+            max_drift_ppm: 100.0,
         }
     }
 }
@@ -80,6 +87,11 @@ impl AlignConfig {
                 "stamp_resolution_ms",
                 self.stamp_resolution_ms,
                 self.stamp_resolution_ms >= 0.0,
+            ),
+            (
+                "max_drift_ppm",
+                self.max_drift_ppm,
+                self.max_drift_ppm >= 0.0,
             ),
         ];
         for (key, value, ok) in checks {
@@ -266,7 +278,7 @@ impl Aligner {
         }
         if self.window.len() >= self.cfg.min_offset_samples {
             let pts = self.window.make_contiguous();
-            if let Some(e) = fit_lower_envelope(pts) {
+            if let Some(e) = fit_lower_envelope(pts, self.cfg.max_drift_ppm * 1e-6) {
                 self.estimate = Some(e);
             }
         }
@@ -331,6 +343,35 @@ impl Aligner {
             }),
             Bracket::Outside => Err(self.outside(stamp)),
         }
+    }
+
+    /// The loop (one full turn of a circle, from standstill to standstill) in the local
+    /// window `[from, to]`, fitted to all its pose samples ([`ArcMotion::fit`], in the
+    /// controller's time base: evaluate it at [`stamp_to_ctrl`](Self::stamp_to_ctrl)).
+    pub fn fit_loop(&self, from: Nanos, to: Nanos) -> Result<ArcMotion, ArcError> {
+        let (Ok(c0), Ok(c1)) = (self.ctrl_of_stamp(from), self.ctrl_of_stamp(to)) else {
+            return Err(ArcError::TooFewSamples {
+                have: 0,
+                need: arc::MIN_ARC_SAMPLES,
+            });
+        };
+        let lo = self.samples.partition_point(|s| s.ctrl_ms < c0);
+        let hi = self.samples.partition_point(|s| s.ctrl_ms <= c1);
+        let window: Vec<(f64, Vec3)> = self
+            .samples
+            .get(lo..hi)
+            .unwrap_or_default()
+            .iter()
+            .map(|s| (s.ctrl_ms, s.pose.trans))
+            .collect();
+        ArcMotion::fit(&window)
+    }
+
+    /// A local stamp in the time base of the samples' controller stamps (ms, unwrapped):
+    /// where [`pose_at`](Self::pose_at) looks it up, and where an [`ArcMotion`] from
+    /// [`fit_loop`](Self::fit_loop) is evaluated.
+    pub fn stamp_to_ctrl(&self, stamp: Nanos) -> Result<f64, AlignError> {
+        self.ctrl_of_stamp(stamp)
     }
 
     /// The flange velocity at `stamp`, mm/s, by a central difference of

@@ -66,8 +66,11 @@ impl OffsetEstimate {
 const SIGMA_SEGMENTS: usize = 8;
 
 /// Fits the lower envelope of `(x, y)` points (`x` = controller ms, `y` = receipt minus
-/// controller, ms). `None` for fewer than two distinct `x`.
-pub fn fit_lower_envelope(points: &[(f64, f64)]) -> Option<OffsetEstimate> {
+/// controller, ms), its slope (the clocks' drift) bounded by `±max_drift`: a window of a
+/// second or two cannot tell a drift of a few ppm from the link's jitter, and an
+/// unbounded slope there (thousands of ppm from a few lucky samples) would tilt the
+/// time mapping by milliseconds across a loop. `None` for fewer than two distinct `x`.
+pub fn fit_lower_envelope(points: &[(f64, f64)], max_drift: f64) -> Option<OffsetEstimate> {
     let mut pts: Vec<(f64, f64)> = points
         .iter()
         .copied()
@@ -91,8 +94,19 @@ pub fn fit_lower_envelope(points: &[(f64, f64)]) -> Option<OffsetEstimate> {
             [a, .., b] => Some((*a, *b)),
             _ => None,
         })?;
-    let drift = (b.1 - a.1) / (b.0 - a.0);
-    let offset = a.1 + drift * (mean_x - a.0);
+    let hull_drift = (b.1 - a.1) / (b.0 - a.0);
+    let bound = max_drift.abs();
+    let (drift, offset) = if hull_drift.abs() <= bound {
+        (hull_drift, a.1 + hull_drift * (mean_x - a.0))
+    } else {
+        // The supporting line of the bounded slope: under every point, touching one.
+        let drift = hull_drift.clamp(-bound, bound);
+        let offset = pts
+            .iter()
+            .map(|(x, y)| y - drift * (x - mean_x))
+            .fold(f64::INFINITY, f64::min);
+        (drift, offset)
+    };
     let line = |x: f64| offset + drift * (x - mean_x);
     let mut excess: Vec<f64> = pts.iter().map(|(x, y)| y - line(*x)).collect();
     let sigma = segment_minimum_spread(&pts, &line, x0, xn);
@@ -175,7 +189,7 @@ mod tests {
                 (x, offset + drift * x + floor + jitter)
             })
             .collect();
-        let e = fit_lower_envelope(&pts).unwrap();
+        let e = fit_lower_envelope(&pts, 100e-6).unwrap();
         let truth = offset + drift * e.ref_ctrl_ms + floor;
         assert!((e.at(e.ref_ctrl_ms) - truth).abs() < 0.05, "{e:?}");
         assert!((e.drift - drift).abs() < 2e-6, "{e:?}");
@@ -184,10 +198,31 @@ mod tests {
     }
 
     #[test]
+    fn a_short_window_cannot_claim_a_large_drift() {
+        // Half a second of 50 Hz samples, 7 ms ± 0.5 ms normal link delay, no drift.
+        let mut rng = ChaCha8Rng::seed_from_u64(11);
+        let pts: Vec<(f64, f64)> = (0..25)
+            .map(|i| {
+                let x = 20.0 * i as f64;
+                let u: f64 = (0..12).map(|_| rng.gen::<f64>()).sum::<f64>() - 6.0;
+                (x, 1_000.0 + 7.0 + 0.5 * u)
+            })
+            .collect();
+        let free = fit_lower_envelope(&pts, 1.0).unwrap();
+        let bounded = fit_lower_envelope(&pts, 100e-6).unwrap();
+        assert!(bounded.drift.abs() <= 100e-6, "{bounded:?}");
+        assert!(pts.iter().all(|(x, y)| *y >= bounded.at(*x) - 1e-9));
+        // Across the window the bounded line stays within the jitter of the floor.
+        let spread = |e: &OffsetEstimate| (e.at(480.0) - e.at(0.0)).abs();
+        assert!(spread(&bounded) <= 0.05, "{bounded:?}");
+        assert!(spread(&free) >= spread(&bounded), "{free:?}");
+    }
+
+    #[test]
     fn degenerate_input_gives_none() {
-        assert!(fit_lower_envelope(&[]).is_none());
-        assert!(fit_lower_envelope(&[(1.0, 2.0)]).is_none());
-        assert!(fit_lower_envelope(&[(1.0, 2.0), (1.0, 3.0)]).is_none());
-        assert!(fit_lower_envelope(&[(1.0, f64::NAN), (2.0, 3.0)]).is_none());
+        assert!(fit_lower_envelope(&[], 1e-4).is_none());
+        assert!(fit_lower_envelope(&[(1.0, 2.0)], 1e-4).is_none());
+        assert!(fit_lower_envelope(&[(1.0, 2.0), (1.0, 3.0)], 1e-4).is_none());
+        assert!(fit_lower_envelope(&[(1.0, f64::NAN), (2.0, 3.0)], 1e-4).is_none());
     }
 }

@@ -6,7 +6,9 @@
 //! Pure: everything arrives in the [`Ctx`]; nothing here reads a clock or does I/O.
 
 use super::config::ProcedureConfig;
-use crate::align::{estimate_delay_from_chords, AlignError, Aligner, ChordDelay, ChordObservation};
+use crate::align::{
+    estimate_delay_from_chords, AlignError, Aligner, ArcMotion, ChordDelay, ChordObservation,
+};
 use crate::geometry::{Pose, Rot, Vec3};
 use crate::protocol::reply::ErrorReply;
 use crate::protocol::request::{Nominal, Step};
@@ -410,6 +412,8 @@ struct RecordedEdge {
     blocked: bool,
     /// The edge's sequence number, for messages.
     seq: u64,
+    /// Its stamp less the latency, local ns.
+    at: Nanos,
     rot: Rot,
     /// Flange position at the stamp less the latency less `−10 ms + k·0.5 ms` (`None`
     /// where the pose stream has no pose).
@@ -424,9 +428,83 @@ struct RecordedEdge {
 pub struct LoopRecord {
     edges: Vec<RecordedEdge>,
     hysteresis_mm: f64,
+    timing: Result<ArcMotion, String>,
 }
 
-/// Records the loop in `ctx` (its eight edges and the pose stream around each).
+impl LoopRecord {
+    /// The loop's motion fitted to all its pose samples, which placed the edges; or why
+    /// there is none (the edges were then placed by interpolating neighbouring poses).
+    pub fn timing(&self) -> Result<&ArcMotion, &str> {
+        self.timing.as_ref().map_err(String::as_str)
+    }
+
+    /// The loop placed again on `track` as it maps the controller's clock now: the
+    /// clock-offset fit improves as samples come in (the first loop of a run sees only
+    /// its own), and loops compared under one residual delay must share one mapping.
+    /// The loop's fitted motion is in controller time and is kept; edges whose poses
+    /// the stream no longer holds keep their earlier placement.
+    pub fn replaced(&self, track: &Aligner) -> LoopRecord {
+        let timing = self.timing.as_ref().ok();
+        let mut out = self.clone();
+        for e in &mut out.edges {
+            let (flange, velocity) = place_edge(track, timing, e.at);
+            for (old, new) in e.flange.iter_mut().zip(flange) {
+                if new.is_some() {
+                    *old = new;
+                }
+            }
+            if velocity.is_ok() {
+                e.velocity = velocity;
+            }
+        }
+        out
+    }
+}
+
+/// The flange position at `stamp` on the loop's fitted motion, or interpolated between
+/// the neighbouring poses when the loop's timing could not be fitted.
+fn loop_position(track: &Aligner, timing: Option<&ArcMotion>, stamp: Nanos) -> Option<Vec3> {
+    match timing {
+        Some(m) => track.stamp_to_ctrl(stamp).ok().map(|c| m.position_at(c)),
+        None => track.pose_at(stamp).ok().map(|p| p.trans),
+    }
+}
+
+/// The flange velocity at `stamp` (mm/s), on the fitted motion or from the pose stream.
+fn loop_velocity(
+    track: &Aligner,
+    timing: Option<&ArcMotion>,
+    stamp: Nanos,
+) -> Result<Vec3, String> {
+    match timing {
+        Some(m) => track
+            .stamp_to_ctrl(stamp)
+            .map(|c| m.velocity_at(c))
+            .map_err(|e| e.to_string()),
+        None => track.velocity_at(stamp).map_err(|e| e.to_string()),
+    }
+}
+
+/// An edge at local stamp `at` (less the latency) on the pose stream: the flange
+/// positions under each residual delay kept, and the velocity.
+fn place_edge(
+    track: &Aligner,
+    timing: Option<&ArcMotion>,
+    at: Nanos,
+) -> (Vec<Option<Vec3>>, Result<Vec3, String>) {
+    let flange = (0..DELAY_STEPS)
+        .map(|k| {
+            let delay = -MAX_RESIDUAL_DELAY_NS + k as Nanos * DELAY_STEP_NS;
+            loop_position(track, timing, at - delay)
+        })
+        .collect();
+    (flange, loop_velocity(track, timing, at))
+}
+
+/// Records the loop in `ctx` (its eight edges and the pose stream around each). The
+/// edges are placed on the loop's motion fitted to all its poses ([`Aligner::fit_loop`]:
+/// the 1 ms pose stamps average out), or, when that fit is refused, by interpolating
+/// between neighbouring poses.
 pub fn record_loop(ctx: &Ctx) -> Result<LoopRecord, ErrorReply> {
     if ctx.edges_lost {
         return Err(sensor("lost edge events in the loop; redo it"));
@@ -438,6 +516,18 @@ pub fn record_loop(ctx: &Ctx) -> Result<LoopRecord, ErrorReply> {
         )));
     }
     let latency = from_ms(ctx.config.edge_extra_latency_ms);
+    let timing = ctx.track.fit_loop(ctx.since, ctx.now);
+    match &timing {
+        Ok(m) => tracing::debug!(
+            rms_ms = m.rms_ms,
+            samples = m.samples,
+            accel_mm_s2 = m.accel_mm_s2,
+            v_peak_mm_s = m.v_peak_mm_s,
+            "loop: timing fitted to its poses"
+        ),
+        Err(e) => tracing::info!(reason = %e, "loop: timing not fitted; interpolating the poses"),
+    }
+    let fitted = timing.as_ref().ok();
     let mut edges = Vec::with_capacity(ctx.edges.len());
     for e in ctx.edges {
         let beam = match e.beam {
@@ -447,24 +537,21 @@ pub fn record_loop(ctx: &Ctx) -> Result<LoopRecord, ErrorReply> {
         };
         let at = e.stamp - latency;
         let rot = pose_at_edge(ctx, e)?.rot;
-        let flange = (0..DELAY_STEPS)
-            .map(|k| {
-                let delay = -MAX_RESIDUAL_DELAY_NS + k as Nanos * DELAY_STEP_NS;
-                ctx.track.pose_at(at - delay).ok().map(|p| p.trans)
-            })
-            .collect();
+        let (flange, velocity) = place_edge(ctx.track, fitted, at);
         edges.push(RecordedEdge {
             beam,
             blocked: e.state == BeamState::Blocked,
             seq: e.seq,
+            at,
             rot,
             flange,
-            velocity: ctx.track.velocity_at(at).map_err(|e| e.to_string()),
+            velocity,
         });
     }
     Ok(LoopRecord {
         edges,
         hysteresis_mm: ctx.config.hysteresis_mm,
+        timing: timing.map_err(|e| e.to_string()),
     })
 }
 
@@ -1037,6 +1124,39 @@ mod tests {
         let b = record_edges(&track, &edges);
         let e = delay_from_opposite_loops(&a, &b).unwrap_err();
         assert_eq!(e.code, 432, "{e:?}");
+    }
+
+    #[test]
+    fn a_loop_on_the_test_track_is_placed_on_its_fitted_motion() {
+        let (rec, _) = record_window(0.0, 1.0);
+        let m = rec.timing().unwrap();
+        assert!((m.accel_mm_s2 - 2000.0).abs() < 1.0, "{m:?}");
+        assert!((m.v_peak_mm_s - 300.0).abs() < 0.5, "{m:?}");
+        assert!((m.radius_mm - 15.0).abs() < 1e-3, "{m:?}");
+    }
+
+    #[test]
+    fn a_loop_placed_again_under_a_later_clock_mapping_moves_with_it() {
+        let (track, edges, _) = loop_window_turning(0.0, 1.0);
+        let rec = record_edges(&track, &edges);
+        // The same track, mapped 1 ms later: the same stamps fall 1 ms earlier in the
+        // controller's time, and the edges 0.3 mm back along the loop.
+        let later = crate::align::AlignConfig {
+            link_delay_ms: -1.0,
+            stamp_resolution_ms: 0.0,
+            ..Default::default()
+        };
+        let mut shifted = Aligner::new(&later);
+        for s in track.samples() {
+            shifted.push_sample(s.ctrl_ms, s.recv, s.pose).unwrap();
+        }
+        assert_eq!(rec.replaced(&track), rec);
+        let moved = rec.replaced(&shifted);
+        let (a, b) = (rec.solve(0).unwrap(), moved.solve(0).unwrap());
+        // 1 ms of mapping is 1 ms of residual delay (stamps taken as 1 ms late).
+        let c = rec.solve(crate::time::MS).unwrap();
+        assert!((b.crossing() - c.crossing()).norm() < 1e-6, "{b:?} vs {c:?}");
+        assert!((a.crossing() - b.crossing()).norm() > 1e-3);
     }
 
     #[test]

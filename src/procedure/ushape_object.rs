@@ -138,7 +138,13 @@ impl UshapeObjectRun {
                 self.axis = Some(self.axis_from(first, &fix)?);
                 fix
             }
-            3 => self.end_axis_loop(record.clone(), fix)?,
+            3 => {
+                // Loops 1 and 2 under the clock mapping of now, as loop 3 is.
+                for r in &mut self.records {
+                    *r = r.replaced(ctx.track);
+                }
+                self.end_axis_loop(record.clone(), fix)?
+            }
             _ => fix,
         };
         let at = fix.crossing();

@@ -20,6 +20,7 @@ use super::common::{
     record_loop, refused, Ctx, LoopFix, LoopRecord, Outcome, PairDelay, Phase, Procedure,
 };
 use super::config::ProcedureConfig;
+use crate::align::Aligner;
 use crate::geometry::{rot_with_z_along, Pose, Vec3};
 use crate::protocol::reply::{figure, ErrorReply};
 use crate::protocol::request::{Nominal, Step};
@@ -151,7 +152,7 @@ impl UshapeToolRun {
         );
         self.loops.push(LoopRec { record, fix });
         if self.loops.len() == 2 {
-            if let Err(e) = self.measure_delay() {
+            if let Err(e) = self.measure_delay(ctx.track) {
                 self.loops.pop();
                 return Err(e);
             }
@@ -188,7 +189,12 @@ impl UshapeToolRun {
     /// Loops 1 and 2 ran in opposite directions about the same crossing: the residual
     /// delay is where their crossings agree. Applied to both (re-solved) and every later
     /// edge of the run.
-    fn measure_delay(&mut self) -> Result<(), ErrorReply> {
+    fn measure_delay(&mut self, track: &Aligner) -> Result<(), ErrorReply> {
+        // Loop 1 was placed under the clock mapping of its own few samples; both loops
+        // are compared under the mapping of now.
+        for l in &mut self.loops {
+            l.record = l.record.replaced(track);
+        }
         let [a, b] = self.loops.as_slice() else {
             return Err(not_enough("loops 1 and 2 measure the delay"));
         };
