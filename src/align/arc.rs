@@ -58,7 +58,7 @@ pub enum ArcError {
 pub const MIN_ARC_SAMPLES: usize = 8;
 /// Largest rms of the samples' time residuals a fit may leave, ms: the 1 ms stamps alone
 /// leave 0.29 ms (uniform over the millisecond).
-pub const MAX_ARC_TIMING_RMS_MS: f64 = 0.6;
+pub const MAX_ARC_TIMING_RMS_MS: f64 = 0.45;
 /// Largest rms distance of the samples from the fitted circle, mm (the pose lines carry
 /// three decimals).
 const MAX_OFF_CIRCLE_MM: f64 = 0.01;
@@ -434,19 +434,40 @@ impl ArcMotion {
         } else {
             None
         };
-        let range = lead..points.len() - trail;
-        let ts: Vec<f64> = samples
-            .get(range.clone())
-            .unwrap_or_default()
-            .iter()
-            .map(|s| s.0 / 1e3)
-            .collect();
-        let track = Track {
-            ts: &ts,
-            phis: phis.get(range).unwrap_or_default(),
+        let mut range = lead..points.len() - trail;
+        let mut known_start = known_start;
+        let times: Vec<f64> = samples.iter().map(|s| s.0 / 1e3).collect();
+        let track_of = |r: &std::ops::Range<usize>| Track {
+            ts: times.get(r.clone()).unwrap_or_default(),
+            phis: phis.get(r.clone()).unwrap_or_default(),
             radius,
         };
-        let (a, v, phi_s) = fit_profile(&track, known_start);
+        let (mut a, mut v, mut phi_s) = fit_profile(&track_of(&range), known_start);
+        if known_start.is_none() {
+            // A lone sample at the very start or end of the turn (no neighbour to show
+            // it stood) fixes the start; it carries no timing, so it leaves the fit.
+            let at_rest = |phi: f64| {
+                let s = (phi - phi_s) * radius;
+                s <= STANDING_MM || s >= TAU * radius - STANDING_MM
+            };
+            let first = phis.get(range.start).copied().filter(|p| at_rest(*p));
+            let last = phis
+                .get(range.end.wrapping_sub(1))
+                .copied()
+                .filter(|p| at_rest(*p));
+            if let Some(p) = first {
+                known_start = Some(p);
+                range.start += 1;
+            } else if let Some(p) = last {
+                known_start = Some(p - TAU);
+                range.end -= 1;
+            }
+            if known_start.is_some() && range.len() >= MIN_ARC_SAMPLES {
+                (a, v, phi_s) = fit_profile(&track_of(&range), known_start);
+            }
+        }
+        let track = track_of(&range);
+        let ts = track.ts;
         let (sse, t0) = track.sse(a, v, phi_s);
         let n = ts.len();
         let rms_ms = (sse / n as f64).sqrt() * 1e3;
@@ -549,7 +570,12 @@ mod tests {
             let moving = |s: &&(f64, Vec3)| (s.1 - all[0].1).norm() > STANDING_MM;
             let first = all.iter().position(|s| moving(&s)).unwrap();
             let last = all.iter().rposition(|s| moving(&s)).unwrap();
-            for samples in [&all[..], &all[first - 1..], &all[first..=last]] {
+            for samples in [
+                &all[..],
+                &all[first - 1..],
+                &all[first..=last],
+                &all[first..=last + 1],
+            ] {
                 let m = ArcMotion::fit(samples).unwrap();
                 assert!((m.radius_mm - 15.0).abs() < 1e-3, "{m:?}");
                 assert!(m.rms_ms < 0.35 && m.rms_ms > 0.15, "{m:?}");
