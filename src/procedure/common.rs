@@ -1155,7 +1155,10 @@ mod tests {
         let (a, b) = (rec.solve(0).unwrap(), moved.solve(0).unwrap());
         // 1 ms of mapping is 1 ms of residual delay (stamps taken as 1 ms late).
         let c = rec.solve(crate::time::MS).unwrap();
-        assert!((b.crossing() - c.crossing()).norm() < 1e-6, "{b:?} vs {c:?}");
+        assert!(
+            (b.crossing() - c.crossing()).norm() < 1e-6,
+            "{b:?} vs {c:?}"
+        );
         assert!((a.crossing() - b.crossing()).norm() > 1e-3);
     }
 
