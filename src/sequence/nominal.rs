@@ -71,6 +71,21 @@ pub struct BliskNominal {
     pub frame: PoseNominal,
     /// The inner circle's radius, mm.
     pub inner_radius_mm: f64,
+    /// How far the inner circle may lie from the nominal along any radial line, mm
+    /// (placement on the table plus the tilt's shift of the top face): each scan is
+    /// lengthened by this on both sides so that the edge stays inside it.
+    #[serde(default = "default_blisk_placement_tolerance")]
+    pub placement_tolerance_mm: f64,
+}
+
+impl BliskNominal {
+    /// The default placement tolerance, mm: a blisk set down by hand within 3 mm of its
+    /// nominal place and tilted by up to 0.5° (0.3 mm at its 30 mm height).
+    pub const DEFAULT_PLACEMENT_TOLERANCE_MM: f64 = 3.5;
+}
+
+fn default_blisk_placement_tolerance() -> f64 {
+    BliskNominal::DEFAULT_PLACEMENT_TOLERANCE_MM
 }
 
 /// The U-shaped measurement tool (4.4.1), fixed in the cell.
@@ -213,6 +228,7 @@ impl Default for SequenceNominal {
                     rot: [1.0, 0.0, 0.0, 0.0],
                 },
                 inner_radius_mm: 30.0,
+                placement_tolerance_mm: BliskNominal::DEFAULT_PLACEMENT_TOLERANCE_MM,
             },
             utool: UToolNominal {
                 crossing: [900.0, 0.0, 400.0],
@@ -301,6 +317,28 @@ mod tests {
         let text = toml::to_string(&n).expect("serialises");
         let back: SequenceNominal = toml::from_str(&text).expect("parses");
         assert_eq!(n, back);
+    }
+
+    #[test]
+    fn a_blisk_without_a_placement_tolerance_gets_the_default() {
+        let mut n = SequenceNominal::default();
+        n.blisk.placement_tolerance_mm = 1.25;
+        let text = toml::to_string(&n).expect("serialises");
+        let back: SequenceNominal = toml::from_str(&text).expect("parses");
+        assert_eq!(back.blisk.placement_tolerance_mm, 1.25);
+        let older = text
+            .lines()
+            .filter(|l| !l.starts_with("placement_tolerance_mm"))
+            .collect::<Vec<_>>()
+            .join("\n");
+        assert!(
+            !older.contains("placement_tolerance_mm") && text.contains("placement_tolerance_mm")
+        );
+        let back: SequenceNominal = toml::from_str(&older).expect("parses");
+        assert_eq!(
+            back.blisk.placement_tolerance_mm,
+            BliskNominal::DEFAULT_PLACEMENT_TOLERANCE_MM
+        );
     }
 
     #[test]
