@@ -76,7 +76,7 @@ fn loops_at_50_mm_s_find_the_crossing_within_0_03_mm() {
 }
 
 #[test]
-#[ignore = "loop 2 (the mean of the opposite loops 1 and 2 under the measured residual delay) 0.007-0.09 mm at 300 mm/s on seeds 1-3: what is left is the 1 ms pose stamps with the interrupt's ±0.5 ms jitter; limit 0.03 mm"]
+#[ignore = "loop 2 0.010-0.037 mm at 300 mm/s and 0.022-0.064 mm at 500 mm/s on seeds 1-3 (was 0.007-0.09 / 0.064-0.092) with the loop timing fitted to all its poses: seed 1 keeps ~0.04-0.06 mm common to the opposite loops 1 and 2 (not a delay: no delay brings either below 0.06 mm at 500 mm/s), cause not found; limit 0.03 mm"]
 fn loops_at_full_speed_find_the_crossing_within_0_03_mm() {
     for seed in [1, 2] {
         for speed in [300.0, 500.0] {

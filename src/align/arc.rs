@@ -184,7 +184,7 @@ fn fit_circle(points: &[Vec3]) -> Option<(Vec3, Vec3, f64, f64)> {
     let sol = ata.lu().solve(&atb)?;
     let (cx, cy) = (-sol.x / 2.0, -sol.y / 2.0);
     let r2 = cx * cx + cy * cy - sol.z;
-    if !(r2 > 0.0) {
+    if r2.is_nan() || r2 <= 0.0 {
         return None;
     }
     let radius = r2.sqrt();
@@ -471,7 +471,7 @@ impl ArcMotion {
         let (sse, t0) = track.sse(a, v, phi_s);
         let n = ts.len();
         let rms_ms = (sse / n as f64).sqrt() * 1e3;
-        if !(rms_ms <= MAX_ARC_TIMING_RMS_MS) {
+        if rms_ms.is_nan() || rms_ms > MAX_ARC_TIMING_RMS_MS {
             return Err(ArcError::NotTrapezoidal {
                 rms_ms,
                 max_ms: MAX_ARC_TIMING_RMS_MS,
