@@ -94,6 +94,17 @@ impl LaserToolRun {
         }
     }
 
+    /// The beam direction (E) from the two upright stations, once both are done.
+    fn upright_beam_e(&self) -> Option<Vec3> {
+        let (a, b) = (self.stations.first()?, self.stations.get(1)?);
+        let (ca, cb, rot) = (a.circle?.center, b.circle?.center, a.rot()?);
+        let dl = b.reading() - a.reading();
+        if dl.abs() < 1.0 || self.stations.len() < 3 {
+            return None;
+        }
+        (rot.inverse() * (ca - cb) / dl).try_normalize(1e-9)
+    }
+
     fn current(&mut self) -> Result<&mut Station, ErrorReply> {
         self.stations
             .last_mut()
@@ -140,6 +151,7 @@ impl LaserToolRun {
     }
 
     fn end_station(&mut self) -> Result<String, ErrorReply> {
+        let beam_e = self.upright_beam_e();
         let station = self.current()?;
         if station.scans.len() < MIN_SCANS_PER_STATION {
             return Err(out_of_order(format!(
@@ -147,7 +159,18 @@ impl LaserToolRun {
                 station.scans.len()
             )));
         }
-        let pts: Vec<Vec3> = station.scans.iter().map(|s| s.flange.trans).collect();
+        // Each edge point moves the flange by R·d·(L − L̄) from where a constant reading
+        // would put it; a full circle averages that out, a tilted station's part arc
+        // does not, and its centre would shift across the beam.
+        let mean_reading = station.reading();
+        let pts: Vec<Vec3> = station
+            .scans
+            .iter()
+            .map(|s| match beam_e {
+                Some(d) => s.flange.trans + s.flange.rot * (d * (s.reading - mean_reading)),
+                None => s.flange.trans,
+            })
+            .collect();
         let (circle, dropped) =
             robust_station_circle(&pts).map_err(|e| refused(format!("station: {e}; redo it")))?;
         station.dropped = dropped;

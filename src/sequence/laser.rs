@@ -119,6 +119,14 @@ const SCANS_PER_STATION: usize = 6;
 /// inside the CD33-85's 65–105 mm with 8 mm to spare.
 const DIRECTION_HALF_SPAN_MM: f64 = 12.0;
 
+/// Tilt of stations 3–6, degrees: the along-beam point's error goes as 1/sin θ, so 15°
+/// against 10° cuts it by a third; 20° did worse (seeds 1–10, 21, 22).
+const TILTED_TILT_DEG: f64 = 15.0;
+
+/// A tilted station's radial lines cover ±this about the side the beam leans towards
+/// the axis, where the incidence on the 45° bevel is 45° − θ·cos(angle off the lean)
+/// (≤ 52° at 15°, under the 60° detecting angle); the far side would lose its edges.
+const TILTED_HALF_ARC_DEG: f64 = 125.0;
 /// Tilt azimuths of the laser-tool stations after the two upright ones, degrees. The
 /// beam's point along the beam is seen only through how far the tilts move the beam
 /// direction apart (its σ ∝ 1/√Σ|R d − mean|², the four-point solve's weakest axis):
@@ -136,15 +144,6 @@ pub(super) fn laser_tool(n: &SequenceNominal) -> Result<Sequence, SequenceError>
     let axis = unit("cylinder.axis", n.cylinder.axis)?;
     let radius = positive("cylinder.inner_radius_mm", n.cylinder.inner_radius_mm)?;
     let half = positive("motion.scan_half_length_mm", n.motion.scan_half_length_mm)?;
-    let tilt = n.motion.station_tilt_deg;
-    if !(0.0..=15.0).contains(&tilt) || tilt < 3.0 {
-        return Err(SequenceError::Nominal {
-            what: "motion.station_tilt_deg".into(),
-            reason: format!(
-                "must be within 3..15° (beyond 15° the laser loses the edge), got {tilt}"
-            ),
-        });
-    }
     let (u, v) = plane_axes(&axis);
     let down = aim(&g, &-axis);
     // The scans run at laser-tool's own speed; everything else as the nominal says.
@@ -161,8 +160,10 @@ pub(super) fn laser_tool(n: &SequenceNominal) -> Result<Sequence, SequenceError>
     for azimuth in STATION_AZIMUTHS_DEG {
         let phi = azimuth.to_radians();
         let tilt_axis = u * phi.cos() + v * phi.sin();
-        let r = Rot::from_axis_angle(&nalgebra::Unit::new_normalize(tilt_axis), tilt.to_radians())
-            * down;
+        let r = Rot::from_axis_angle(
+            &nalgebra::Unit::new_normalize(tilt_axis),
+            TILTED_TILT_DEG.to_radians(),
+        ) * down;
         stations.push((r, g.standoff));
     }
 
@@ -176,8 +177,17 @@ pub(super) fn laser_tool(n: &SequenceNominal) -> Result<Sequence, SequenceError>
             stations.len()
         ));
         seq.request(format!("BEGIN STATION {station}"));
+        let beam = r * g.dir;
+        let lean = beam - axis * beam.dot(&axis);
+        let tilted = lean.norm() > 1e-6;
+        let lean_az = (-lean).dot(&v).atan2((-lean).dot(&u));
         for j in 0..SCANS_PER_STATION {
-            let theta = (30.0 + 360.0 * j as f64 / SCANS_PER_STATION as f64).to_radians();
+            let theta = if tilted {
+                let half_arc = TILTED_HALF_ARC_DEG.to_radians();
+                lean_az - half_arc + 2.0 * half_arc * j as f64 / (SCANS_PER_STATION as f64 - 1.0)
+            } else {
+                (30.0 + 360.0 * j as f64 / SCANS_PER_STATION as f64).to_radians()
+            };
             let radial = u * theta.cos() + v * theta.sin();
             let spot_a = centre + radial * (radius - half);
             let spot_b = centre + radial * (radius + half);
