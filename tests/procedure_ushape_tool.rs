@@ -291,6 +291,33 @@ fn an_aim_loop_takes_back_a_lift_that_drifts_off_the_aimed_axis() {
 }
 
 #[test]
+fn twin_lifted_and_aim_loops_are_taken_as_pairs() {
+    let mut cell = Cell::new(ProcedureConfig::default(), 24);
+    axis_loops(&mut cell);
+    // Loop 4 in loop 3's orientation is its twin (an axis loop), not an aim loop.
+    let lifted = crossing() - loop_rot() * (axis_e() * 90.0) + Vec3::new(0.0, 0.0, 20.0);
+    let f4 = run_loop(&mut cell, 4, lifted);
+    let f4_off = (axis_in_plane(&Pose::new(f4, loop_rot())) - crossing()).norm();
+    assert!(f4_off < 0.05, "loop 4 off by {f4_off} mm");
+    for k in 0..4 {
+        let rot = tip_rot(k);
+        let u_b = rot * axis_e();
+        let guess = crossing() + u_b * 10.0 - rot * tcp_e();
+        let first = run_loop_in(&mut cell, 5 + 2 * k, guess + Vec3::new(0.4, 0.0, 0.0), rot);
+        let pair = run_loop_in(&mut cell, 6 + 2 * k, guess - Vec3::new(0.0, 0.4, 0.0), rot);
+        for aimed in [first, pair] {
+            let off = (axis_in_plane(&Pose::new(aimed, rot)) - crossing()).norm();
+            assert!(off < 0.05, "aim loop pair {} off by {off} mm", k + 1);
+        }
+        run_tip(&mut cell, k, Vec3::zeros());
+    }
+    let r = cell.send("FINISH");
+    assert!(r.starts_with("OK DONE"), "{r}");
+    let tcp = pos(&cell.ok("GET tframe_trans"));
+    assert!((tcp - tcp_e()).norm() < 0.1, "tcp {tcp} truth {}", tcp_e());
+}
+
+#[test]
 fn an_outlier_tip_never_gives_an_ok_result() {
     let mut cell = Cell::new(ProcedureConfig::default(), 22);
     axis_loops(&mut cell);

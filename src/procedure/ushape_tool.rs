@@ -1,11 +1,14 @@
 //! `ushape-tool` (4.4.1): the U-tool's beam crossing in B and the rod calibrator's TCP.
 //!
 //! Each `END LOOP` solves the loop's eight edges for the flange position with the rod
-//! axis through the crossing (4.4.1.2); loops 2 (re-centred) and 3 (lifted) give the rod
-//! axis in E. A loop after those, in the next tip's tilted orientation, aims that tip: it
-//! gives the flange position with the tilted axis through the crossing, so the lift's
-//! recovery (which assumes exactly that) holds whatever the crossing's height. Without
-//! it the four-point fit returns the rod point the tilts pivoted about, not the tip.
+//! axis through the crossing (4.4.1.2); loops 1–2 (found, re-centred, opposite ways) and
+//! 3 (lifted; with its twin 4 the other way, if loop 4 comes in loop 3's orientation)
+//! give the rod axis in E. Loops after those, in the next tip's tilted orientation, aim
+//! that tip: their mean (twins run opposite ways, so what is left of the edge stamps'
+//! delay cancels) is the flange position with the tilted axis through the crossing, so
+//! the lift's recovery (which assumes exactly that) holds whatever the crossing's
+//! height. Without it the four-point fit returns the rod point the tilts pivoted about,
+//! not the tip.
 //! Each `END TIP` (the tip down through the beams and up again along the rod) takes,
 //! for each beam, the flange pose when it blocked on the way down and when it cleared
 //! on the way up, and moves each back along the axis by the exact recovery
@@ -42,8 +45,10 @@ use crate::solve::ushape;
 use serde_json::{json, Value};
 use std::collections::BTreeMap;
 
-/// Loops before the tips (find, re-centre, lift).
+/// Fewest loops before the tips (find, re-centre, lift).
 pub const AXIS_LOOPS: usize = 3;
+/// Most loops before the tips: the lifted loop may have a twin run the other way.
+pub const MAX_AXIS_LOOPS: usize = 4;
 /// Fewest tip orientations for `FINISH`.
 pub const MIN_TIPS: usize = 4;
 
@@ -177,7 +182,7 @@ impl UshapeToolRun {
                 return Err(e);
             }
         }
-        if self.loops.len() == AXIS_LOOPS {
+        if self.loops.len() == AXIS_LOOPS || self.is_lifted_twin() {
             match self.axis_from_loops() {
                 Ok(a) => self.axis = Some(a),
                 Err(e) => {
@@ -188,7 +193,11 @@ impl UshapeToolRun {
         }
         let at = match self.loops.as_slice() {
             [_, _] => self.low_crossing(),
-            [.., last] => last.fix.crossing(),
+            [.., last] if self.loops.len() > self.axis_loops() => self
+                .aim_crossing(&last.fix.rot)
+                .unwrap_or_else(|| last.fix.crossing()),
+            [_, _, lifted @ ..] => Self::mean_crossing(lifted),
+            [only] => only.fix.crossing(),
             [] => return Err(not_enough("no loop")),
         };
         Ok(format_pos(&at))
@@ -250,12 +259,41 @@ impl UshapeToolRun {
         Ok(())
     }
 
+    /// Whether the last loop is loop 4 in loop 3's orientation: the lifted loop's twin
+    /// (run the other way, so what is left of the edge stamps' delay cancels in their
+    /// mean), not an aim loop.
+    fn is_lifted_twin(&self) -> bool {
+        self.loops.len() == MAX_AXIS_LOOPS && self.axis_loops() == MAX_AXIS_LOOPS
+    }
+
+    /// The loops before the aim loops: 3, or 4 with the lifted loop's twin.
+    fn axis_loops(&self) -> usize {
+        match self.loops.as_slice() {
+            [_, _, third, fourth, ..]
+                if crate::geometry::angle_between_deg(&third.fix.rot, &fourth.fix.rot)
+                    <= PAIR_ROT_TOL_DEG =>
+            {
+                MAX_AXIS_LOOPS
+            }
+            _ => AXIS_LOOPS,
+        }
+    }
+
+    /// The mean of the loops' crossings (zero for none).
+    fn mean_crossing(loops: &[LoopRec]) -> Vec3 {
+        let n = loops.len().max(1) as f64;
+        loops.iter().map(|l| l.fix.crossing()).sum::<Vec3>() / n
+    }
+
     fn axis_from_loops(&self) -> Result<Axis, ErrorReply> {
-        let [first, .., second, third] = self.loops.as_slice() else {
+        let Some(first) = self.loops.first() else {
             return Err(not_enough("three loops needed for the axis"));
         };
-        let _ = second;
-        let (f2, f3) = (self.low_crossing(), third.fix.crossing());
+        let lifted = self.loops.get(2..self.axis_loops()).unwrap_or(&[]);
+        let Some(third) = lifted.last() else {
+            return Err(not_enough("three loops needed for the axis"));
+        };
+        let (f2, f3) = (self.low_crossing(), Self::mean_crossing(lifted));
         let lift = f3 - f2;
         if lift.norm() < 5.0 {
             return Err(refused(format!(
@@ -298,7 +336,7 @@ impl UshapeToolRun {
             )));
         }
         let tilt_deg = cos_tilt.acos().to_degrees();
-        let aim = self.aim_loop(&raw).map(|l| l.fix.crossing());
+        let aim = self.aim_crossing(&raw.rot);
         let mut tip = TipRec {
             raw,
             clears,
@@ -409,7 +447,7 @@ impl UshapeToolRun {
                 *line = pair.iter().map(|l| aligned(l, beam)).sum();
             }
         }
-        let aims = self.loops.get(AXIS_LOOPS..).unwrap_or(&[]);
+        let aims = self.loops.get(self.axis_loops()..).unwrap_or(&[]);
         let mut views = vec![];
         let mut group: Vec<&LoopRec> = vec![];
         for (i, l) in aims.iter().enumerate() {
@@ -435,16 +473,26 @@ impl UshapeToolRun {
         (out, flat)
     }
 
-    /// This tip's aim loop: the last loop, if it came after the axis loops and the
-    /// previous tip, in this tip's orientation.
-    fn aim_loop(&self, raw: &Pose) -> Option<&LoopRec> {
-        let after = self.tips.last().map_or(AXIS_LOOPS, |t| t.loops_before);
-        if self.loops.len() <= after {
+    /// The flange position with the axis in orientation `rot` through the crossing: the
+    /// mean of the aim loops since the previous tip in that orientation (twin loops run
+    /// opposite ways, so what is left of the edge stamps' delay cancels), if any.
+    fn aim_crossing(&self, rot: &crate::geometry::Rot) -> Option<Vec3> {
+        let after = self
+            .tips
+            .last()
+            .map_or_else(|| self.axis_loops(), |t| t.loops_before);
+        let aims: Vec<Vec3> = self
+            .loops
+            .get(after..)?
+            .iter()
+            .rev()
+            .take_while(|l| crate::geometry::angle_between_deg(&l.fix.rot, rot) <= AIM_ROT_TOL_DEG)
+            .map(|l| l.fix.crossing())
+            .collect();
+        if aims.is_empty() {
             return None;
         }
-        self.loops
-            .last()
-            .filter(|l| crate::geometry::angle_between_deg(&l.fix.rot, &raw.rot) <= AIM_ROT_TOL_DEG)
+        Some(aims.iter().sum::<Vec3>() / aims.len() as f64)
     }
 
     fn solve(&self, config: &ProcedureConfig) -> Result<Outcome, ErrorReply> {

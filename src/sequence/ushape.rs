@@ -142,8 +142,8 @@ fn set_from_pos(seq: &mut Sequence, name: &str, pos_var: &str, rot: RotSrc) -> S
     t
 }
 
-/// ushape-tool: loops 1–3 (axis), then for each of K = 4 tilts an aim loop (4–7) and a
-/// TIP: down through the crossing to the aimed position and up again.
+/// ushape-tool: loops 1–4 (axis; 3 and 4 lifted, opposite ways), then for each of K = 4 tilts twin aim loops (5–12, one
+/// each way) and a TIP: down through the crossing to the aimed position and up again.
 pub(super) fn ushape_tool(n: &SequenceNominal) -> Result<Sequence, SequenceError> {
     let home = rot("home_rot", n.home_rot)?;
     let crossing = vec3("utool.crossing", n.utool.crossing)?;
@@ -189,14 +189,25 @@ pub(super) fn ushape_tool(n: &SequenceNominal) -> Result<Sequence, SequenceError
     seq.request_pos("END LOOP", "posL3");
     seq.push(Instr::Report(false));
     seq.move_l(Place::offs(&l2r, above), approach);
+    // Loop 4: loop 3's twin, the other way about the same centre (the lifted crossing
+    // is their mean, where what is left of the edge stamps' delay cancels).
+    beam_loop_offset(
+        &mut seq,
+        &l2r,
+        g.normal * lift,
+        (4, Turn::Clockwise),
+        "posL4",
+        &g,
+        approach,
+    );
     seq.request_orient("GET axis_rot", "oAxis");
 
     // TIP k: tilted about four horizontal axes. Tilting about the rod point loop 2 put
     // at the nominal crossing height would miss the true crossing by its height error
     // times tan(tilt), and the four-point fit cannot see that (it returns the pivot). So
-    // an aim loop in the tilted orientation first finds the flange position with the
-    // tilted axis through the crossing (loop k + 4, k = 0..3). That loop runs with the tip just
-    // below the beams (`depth`, room for the crossing's height error), so the lift that
+    // twin aim loops in the tilted orientation first find the flange position with the
+    // tilted axis through the crossing (loops 2k + 5 and 2k + 6, k = 0..3). They run
+    // with the tip just below the beams (`depth`, room for the crossing's height error), so the lift that
     // follows, along the nominal rod direction, is short: a rod tilted off nominal moves
     // its axis off the crossing by the lift times that angle (cellcal corrects with the
     // measured axis, and the short lift keeps what it cannot correct small).
@@ -222,16 +233,26 @@ pub(super) fn ushape_tool(n: &SequenceNominal) -> Result<Sequence, SequenceError
             "posL2",
             RotSrc::Target(ok.clone()),
         );
+        // Twin aim loops, opposite ways about one centre: what is left of the edge
+        // stamps' delay moves their crossings opposite ways, and the second loop's reply
+        // is the pair's mean.
         let aimed = format!("posT{}", k + 1);
-        beam_loop_offset(
-            &mut seq,
-            &aim,
-            aim_shift,
-            (k + 4, Turn::Counter),
-            &aimed,
-            &g,
-            approach,
-        );
+        for (n, turn) in [(0, Turn::Counter), (1, Turn::Clockwise)] {
+            let var = if n == 0 {
+                format!("posA{}", k + 1)
+            } else {
+                aimed.clone()
+            };
+            beam_loop_offset(
+                &mut seq,
+                &aim,
+                aim_shift,
+                (2 * k + 5 + n, turn),
+                &var,
+                &g,
+                approach,
+            );
+        }
         let t = set_from_pos(
             &mut seq,
             &format!("pTip{}", k + 1),
