@@ -430,9 +430,15 @@ impl UshapeToolRun {
             return ([Vec3::zeros(); 2], vec!["no axis".into()]);
         };
         // Loops 1 and 2 run opposite ways about one crossing: a delay of the edge stamps
-        // turns their beam lines opposite ways, so their sum has none of it (loop 3,
-        // one way only, is left out). Likewise each tip's pair of aim loops.
-        let pair = self.loops.get(..2).unwrap_or(&[]);
+        // turns their beam lines opposite ways, so their sum has none of it; likewise
+        // loops 3 and 4 when 4 is 3's twin (a lone loop 3 is left out), and each tip's
+        // pair of aim loops.
+        let flat_loops = if self.axis_loops() == MAX_AXIS_LOOPS {
+            MAX_AXIS_LOOPS
+        } else {
+            2
+        };
+        let pair = self.loops.get(..flat_loops).unwrap_or(&[]);
         let aligned = |l: &LoopRec, beam: usize| {
             let d = l.fix.result.beam_dirs[beam];
             if d.dot(&axis.beam_dirs_b[beam]) < 0.0 {
