@@ -119,10 +119,17 @@ const SCANS_PER_STATION: usize = 6;
 /// inside the CD33-85's 65–105 mm with 8 mm to spare.
 const DIRECTION_HALF_SPAN_MM: f64 = 12.0;
 
-/// laser-tool: S = 5 stations, [`SCANS_PER_STATION`] radial lines each across the
+/// Tilt azimuths of the laser-tool stations after the two upright ones, degrees. The
+/// beam's point along the beam is seen only through how far the tilts move the beam
+/// direction apart (its σ ∝ 1/√Σ|R d − mean|², the four-point solve's weakest axis):
+/// four tilts in opposite pairs give 4 sin²θ against three tilts' 3 sin²θ, and one more
+/// station's circle centre to average.
+const STATION_AZIMUTHS_DEG: [f64; 4] = [0.0, 90.0, 180.0, 270.0];
+
+/// laser-tool: S = 6 stations, [`SCANS_PER_STATION`] radial lines each across the
 /// cylinder's inner edge. Stations 1 and 2 share the home orientation at two heights
-/// (the beam direction, 4.3.1.2 step 5); stations 3–5 are tilted about three
-/// horizontal axes (step 6).
+/// (the beam direction, 4.3.1.2 step 5); stations 3–6 are tilted about four
+/// horizontal axes, [`STATION_AZIMUTHS_DEG`] (step 6).
 pub(super) fn laser_tool(n: &SequenceNominal) -> Result<Sequence, SequenceError> {
     let g = laser_geom(n)?;
     let centre = vec3("cylinder.centre", n.cylinder.centre)?;
@@ -151,8 +158,8 @@ pub(super) fn laser_tool(n: &SequenceNominal) -> Result<Sequence, SequenceError>
         (down, g.standoff - DIRECTION_HALF_SPAN_MM),
         (down, g.standoff + DIRECTION_HALF_SPAN_MM),
     ];
-    for k in 0..3 {
-        let phi = (k as f64) * 120.0_f64.to_radians();
+    for azimuth in STATION_AZIMUTHS_DEG {
+        let phi = azimuth.to_radians();
         let tilt_axis = u * phi.cos() + v * phi.sin();
         let r = Rot::from_axis_angle(&nalgebra::Unit::new_normalize(tilt_axis), tilt.to_radians())
             * down;
@@ -248,6 +255,7 @@ pub(super) fn three_plane(n: &SequenceNominal) -> Result<Sequence, SequenceError
         ));
         measured.push((face, i, point, normal));
     }
+    move_one_point_per_face_towards(&mut measured, &frame.trans);
     // Face by face: the sensor reads from the stand-off, so within a face it moves from
     // point to point directly and backs off by the clearance only to change faces.
     measured.sort_by_key(|m| m.0);
@@ -290,6 +298,34 @@ pub(super) fn three_plane(n: &SequenceNominal) -> Result<Sequence, SequenceError
     });
     seq.say("three-plane: done");
     Ok(seq)
+}
+
+/// three-plane: how far the measured spot of each face's point nearest the frame origin
+/// stays from the origin's foot on the face, as a fraction of that point's distance.
+const NEAR_ORIGIN_FRACTION: f64 = 0.4;
+
+/// three-plane: each face's point nearest the frame origin's foot on the face is measured
+/// at [`NEAR_ORIGIN_FRACTION`] of the way from the foot instead (its `NOM PT` stays the
+/// CAD point; the measured plane needs points on the face, not those). The frame is judged
+/// at its origin, but a plane is known best near its points: CAD points 70–90 mm up a
+/// 100 mm side face fix that face's tilt about the horizontal from a 20 mm spread, and the
+/// tilt's error reaches the origin over the 100 mm lever as much as the points' noise
+/// does. One point pulled towards the origin spreads each face's points over most of the
+/// face. The spot stays on the face when the foot does (a corner of the box at the frame
+/// origin), with the pulled point still `NEAR_ORIGIN_FRACTION` of its distance inside.
+fn move_one_point_per_face_towards(measured: &mut [(u8, usize, Vec3, Vec3)], origin: &Vec3) {
+    for face in 1..=3u8 {
+        let foot_of = |point: &Vec3, normal: &Vec3| origin - normal * (origin - point).dot(normal);
+        let nearest = measured.iter_mut().filter(|m| m.0 == face).min_by(|a, b| {
+            let da = (a.2 - foot_of(&a.2, &a.3)).norm();
+            let db = (b.2 - foot_of(&b.2, &b.3)).norm();
+            da.total_cmp(&db)
+        });
+        if let Some(m) = nearest {
+            let foot = foot_of(&m.2, &m.3);
+            m.2 = foot + (m.2 - foot) * NEAR_ORIGIN_FRACTION;
+        }
+    }
 }
 
 /// `NOM FRAME x y z q1 q2 q3 q4`.
@@ -430,7 +466,7 @@ mod tests {
             }
             assert!((70.0..100.0).contains(&s), "{name}: reading {s}");
         }
-        assert_eq!(scans, 5 * SCANS_PER_STATION);
+        assert_eq!(scans, (2 + STATION_AZIMUTHS_DEG.len()) * SCANS_PER_STATION);
     }
 
     /// Per blisk line (target pairs `pBja`/`pBjb`): the spot's radius on the nominal top
@@ -520,7 +556,7 @@ mod tests {
         let tool = speeds(Procedure::LaserTool);
         assert_eq!(
             tool.iter().filter(|v| **v == 35.0).count(),
-            5 * 2 * SCANS_PER_STATION
+            (2 + STATION_AZIMUTHS_DEG.len()) * 2 * SCANS_PER_STATION
         );
         assert!(!tool.contains(&n.motion.scan_speed_mm_s));
         assert!(speeds(Procedure::Blisk).contains(&n.motion.scan_speed_mm_s));
@@ -560,6 +596,47 @@ mod tests {
         let backed_off = moves.iter().filter(|p| p.offset != [0.0; 3]).count();
         // Nine points on three faces: in and out once per face, one move per point.
         assert_eq!((moves.len(), backed_off), (9 + 2 * 3, 2 * 3));
+    }
+
+    #[test]
+    fn three_plane_measures_one_point_per_face_towards_the_origin() {
+        let n = SequenceNominal::default();
+        let seq = build(Procedure::ThreePlane, &n).expect("builds");
+        let g = laser_geom(&n).expect("geom");
+        let origin = Vec3::from(n.box_.frame.trans);
+        for face in 1..=3u8 {
+            let cad: Vec<&crate::sequence::FacePoint> =
+                n.box_.points.iter().filter(|p| p.face == face).collect();
+            let normal = Vec3::from(cad[0].normal);
+            let foot = origin - normal * (origin - Vec3::from(cad[0].point)).dot(&normal);
+            let spots: Vec<Vec3> = (1..=cad.len())
+                .map(|i| {
+                    let Some(TargetDef::Const { trans, rot: q }) =
+                        seq.targets.get(&format!("pP{face}{i}"))
+                    else {
+                        panic!("face {face}: no target {i}");
+                    };
+                    let r = crate::geometry::rot_from_abb(*q).expect("unit");
+                    Vec3::from(*trans) + r * (g.origin + g.dir * g.standoff)
+                })
+                .collect();
+            for spot in &spots {
+                let off_face = normal.dot(&(spot - Vec3::from(cad[0].point)));
+                assert!(
+                    off_face.abs() < 1e-3,
+                    "face {face}: spot {off_face} mm off the face"
+                );
+            }
+            let nearest = |pts: &mut dyn Iterator<Item = Vec3>| {
+                pts.map(|p| (p - foot).norm()).fold(f64::INFINITY, f64::min)
+            };
+            let cad_nearest = nearest(&mut cad.iter().map(|p| Vec3::from(p.point)));
+            let measured_nearest = nearest(&mut spots.iter().copied());
+            assert!(
+                (measured_nearest - NEAR_ORIGIN_FRACTION * cad_nearest).abs() < 1e-3,
+                "face {face}: nearest spot {measured_nearest} mm, CAD {cad_nearest} mm"
+            );
+        }
     }
 
     #[test]
