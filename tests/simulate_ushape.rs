@@ -49,7 +49,7 @@ fn ushape_tool_runs_to_a_saved_result_within_its_time() {
 
 #[test]
 fn ushape_tool_meets_the_precision_limit_at_50_mm_s() {
-    // Measured 0.013-0.043 mm on seeds 1-3 and 11-13 (was 0.09-0.16 mm): the beams'
+    // Measured 0.022-0.040 mm on seeds 1-3 and 11-13 (14 seeds: max 0.048 mm): the beams'
     // inclination, their 40 µm offset, the tips' edge timing and the hysteresis are
     // removed; what is left is the robot's 0.02 mm repeatability per motion.
     for seed in [11, 12, 13] {
@@ -62,7 +62,7 @@ fn ushape_tool_meets_the_precision_limit_at_50_mm_s() {
 }
 
 #[test]
-#[ignore = "TCP 0.03-0.24 mm off at 300-500 mm/s (seeds 1-3, 11-13; main 0.04-0.25), 0.013-0.043 mm at 50 mm/s: the loops' timing at speed (axis loops 0.03-0.18 mm off the crossing, aim loops 0.01-0.10 mm) and the rod-axis error it gives, times the tips' ~10 mm lever from the aim loop; limit 0.05 mm"]
+#[ignore = "TCP 0.027-0.068 mm at 300 mm/s, 0.036-0.088 at 500 (seeds 1-3, 11-13; 14 seeds: mean 0.054/0.056, max 0.099/0.091), 0.058-0.119 at 400 (the loop's profile barely cruises there); with twin loops each way for the lift and each aim the delay cancels, but the opposite pairs' mean still misses the crossing by 0.01-0.06 mm at 500 mm/s (not a delay, cause not found), and the beam inclinations fitted from those aims move the TCP by ~0.03 mm; limit 0.05 mm"]
 fn ushape_tool_meets_the_precision_limit_at_full_speed() {
     for seed in [11, 12, 13] {
         for speed in [300.0, 500.0] {
@@ -97,7 +97,7 @@ fn ushape_object_runs_after_its_prerequisite_within_its_time() {
 }
 
 #[test]
-#[ignore = "tip 0.03-0.31 mm, axis 0.08-0.55 deg at 400 mm/s (seeds 1-3, 11-12), 0.02-0.08 mm and 0.01-0.08 deg at 50 mm/s (main 0.09-0.15 mm): the object's own loops at speed and the ushape-tool crossing (0.02-0.19 mm at 400 mm/s); limit 0.05 mm, 0.1 deg"]
+#[ignore = "tip 0.062-0.144 mm, axis 0.05-0.28 deg at 400 mm/s (seeds 1-3, 11-13; 14 seeds mean 0.096 mm, 0.145 deg): the object's own loops at speed (one way each, last beam's clear only) and the ushape-tool crossing (0.04-0.11 mm at 400 mm/s); limit 0.05 mm, 0.1 deg"]
 fn ushape_object_meets_its_limits() {
     for seed in [11, 12] {
         let reports = run("ushape-object", seed, Some(400.0));

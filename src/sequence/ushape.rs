@@ -420,12 +420,37 @@ mod tests {
                 ("posL1".to_string(), true),
                 ("posL2".to_string(), true),
                 ("posL3".to_string(), true),
+                ("posL4".to_string(), true),
                 ("oAxis".to_string(), false),
+                ("posA1".to_string(), true),
                 ("posT1".to_string(), true),
+                ("posA2".to_string(), true),
                 ("posT2".to_string(), true),
+                ("posA3".to_string(), true),
                 ("posT3".to_string(), true),
+                ("posA4".to_string(), true),
                 ("posT4".to_string(), true)
             ]
         );
+        // Twin loops run opposite ways: the lifted pair (3, 4) and each aim pair.
+        let turns: Vec<[f64; 3]> = seq
+            .instrs
+            .iter()
+            .filter_map(|i| match i {
+                Instr::Circle { normal, .. } => Some(*normal),
+                _ => None,
+            })
+            .collect();
+        assert_eq!(turns.len(), 12);
+        for pair in [2, 4, 6, 8, 10] {
+            let (a, b) = (turns[pair], turns[pair + 1]);
+            let dot: f64 = a.iter().zip(b.iter()).map(|(x, y)| x * y).sum();
+            assert!(
+                dot < -0.99,
+                "loops {} and {}: {a:?} {b:?}",
+                pair + 1,
+                pair + 2
+            );
+        }
     }
 }
