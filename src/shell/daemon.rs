@@ -70,6 +70,9 @@ pub struct Metrics {
     pub saved: AtomicU64,
     /// Controller sessions started.
     pub sessions: AtomicU64,
+    /// Controller sessions ended and freed: once it equals `sessions`, the next connection
+    /// is admitted.
+    pub sessions_ended: AtomicU64,
     /// Connections refused (busy, or peer not allowed).
     pub refused: AtomicU64,
 }
@@ -228,6 +231,7 @@ impl Daemon {
                 _ = watchdog_tick(&mut watchdog) => notifier.watchdog(),
                 _ = session_done(&mut active) => {
                     active = None;
+                    bump(&shared.metrics.sessions_ended);
                     dialer.session_ended();
                 }
                 accepted = accept(listener.as_ref()) => match accepted {

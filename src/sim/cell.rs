@@ -543,6 +543,15 @@ impl Cell<'_> {
     /// still be refused (`ERR 420`, then closed): like the RAPID module on
     /// `ERR_SOCK_CLOSED`, wait 50 ms of robot time and try again.
     async fn open_session(&mut self) -> Result<String, CellError> {
+        // A refused attempt would draw link delays and move the robot's time, so the run
+        // would depend on the machine's load: wait on the wall clock for the daemon to free
+        // the last session first. The retry stays for a daemon that is slower still.
+        let m = self.metrics.clone();
+        wait_for(
+            || m.sessions_ended.load(Ordering::SeqCst) >= m.sessions.load(Ordering::SeqCst),
+            "the daemon to free the last session",
+        )
+        .await?;
         let mut last = String::new();
         for attempt in 1..=SESSION_ATTEMPTS {
             self.link = Some(connect(self.addr).await?);
