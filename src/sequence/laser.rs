@@ -119,9 +119,9 @@ const SCANS_PER_STATION: usize = 6;
 /// inside the CD33-85's 65–105 mm with 8 mm to spare.
 const DIRECTION_HALF_SPAN_MM: f64 = 12.0;
 
-/// Tilt of stations 3–6, degrees: the along-beam point's error goes as 1/sin θ, so 15°
-/// against 10° cuts it by a third; 20° did worse (seeds 1–10, 21, 22).
-const TILTED_TILT_DEG: f64 = 15.0;
+/// Largest tilt of stations 3–6 (`motion.station_tilt_deg`), degrees: 20° was measured
+/// (worse than 15°); beyond it the part arc's outer lines near the 60° detecting angle.
+const MAX_STATION_TILT_DEG: f64 = 20.0;
 
 /// A tilted station's radial lines cover ±this about the side the beam leans towards
 /// the axis, where the incidence on the 45° bevel is 45° − θ·cos(angle off the lean)
@@ -144,6 +144,13 @@ pub(super) fn laser_tool(n: &SequenceNominal) -> Result<Sequence, SequenceError>
     let axis = unit("cylinder.axis", n.cylinder.axis)?;
     let radius = positive("cylinder.inner_radius_mm", n.cylinder.inner_radius_mm)?;
     let half = positive("motion.scan_half_length_mm", n.motion.scan_half_length_mm)?;
+    let tilt = n.motion.station_tilt_deg;
+    if !(3.0..=MAX_STATION_TILT_DEG).contains(&tilt) {
+        return Err(SequenceError::Nominal {
+            what: "motion.station_tilt_deg".into(),
+            reason: format!("must be within 3..{MAX_STATION_TILT_DEG}°, got {tilt}"),
+        });
+    }
     let (u, v) = plane_axes(&axis);
     let down = aim(&g, &-axis);
     // The scans run at laser-tool's own speed; everything else as the nominal says.
@@ -160,10 +167,8 @@ pub(super) fn laser_tool(n: &SequenceNominal) -> Result<Sequence, SequenceError>
     for azimuth in STATION_AZIMUTHS_DEG {
         let phi = azimuth.to_radians();
         let tilt_axis = u * phi.cos() + v * phi.sin();
-        let r = Rot::from_axis_angle(
-            &nalgebra::Unit::new_normalize(tilt_axis),
-            TILTED_TILT_DEG.to_radians(),
-        ) * down;
+        let r = Rot::from_axis_angle(&nalgebra::Unit::new_normalize(tilt_axis), tilt.to_radians())
+            * down;
         stations.push((r, g.standoff));
     }
 
@@ -448,6 +453,23 @@ mod tests {
         assert_eq!(num(-12.3456, 3), "-12.346");
         assert_eq!(num(0.1234567, 6), "0.123457");
         assert_eq!(num(-0.0000001, 6), "0");
+    }
+
+    #[test]
+    fn laser_tool_takes_its_tilt_from_the_nominal_and_refuses_one_out_of_range() {
+        let mut n = SequenceNominal::default();
+        let at_15 = build(Procedure::LaserTool, &n).expect("builds");
+        n.motion.station_tilt_deg = 10.0;
+        let at_10 = build(Procedure::LaserTool, &n).expect("builds");
+        assert_ne!(
+            format!("{:?}", at_15.targets),
+            format!("{:?}", at_10.targets)
+        );
+        for bad in [2.0, 25.0, f64::NAN] {
+            n.motion.station_tilt_deg = bad;
+            let err = build(Procedure::LaserTool, &n).expect_err("out of range");
+            assert!(err.to_string().contains("station_tilt_deg"), "{err}");
+        }
     }
 
     #[test]
