@@ -442,6 +442,36 @@ impl Aligner {
     }
 }
 
+/// Trajectories shared by the procedures' unit tests.
+#[cfg(test)]
+pub(crate) mod testing {
+    /// A path of `length` mm started at `start` s with a trapezoidal speed profile (peak
+    /// `v` mm/s, acceleration `acc` mm/s²): the distance travelled at any time, and the
+    /// time it ends. Written from the kinematics, apart from [`super::arc`]'s fit.
+    pub(crate) fn trapezoid(
+        v: f64,
+        acc: f64,
+        length: f64,
+        start: f64,
+    ) -> (impl Fn(f64) -> f64 + Copy, f64) {
+        let t_acc = v / acc;
+        let t_cruise = (length - v * t_acc) / v;
+        let end = start + 2.0 * t_acc + t_cruise;
+        let travel = move |t: f64| {
+            let t = (t - start).clamp(0.0, end - start);
+            if t < t_acc {
+                0.5 * acc * t * t
+            } else if t < t_acc + t_cruise {
+                0.5 * v * t_acc + v * (t - t_acc)
+            } else {
+                let d = (end - start - t).max(0.0);
+                length - 0.5 * acc * d * d
+            }
+        };
+        (travel, end)
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

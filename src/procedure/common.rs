@@ -1013,20 +1013,8 @@ mod tests {
         let cross = centre + Vec3::new(0.3, -0.2, 0.0);
         let (v, acc, radius, rod, hyst) = (300.0, 2000.0, 15.0, 4.0, 0.05);
         let length = std::f64::consts::TAU * radius;
-        let t_acc = v / acc;
-        let t_cruise = (length - v * t_acc) / v;
-        let (start, end) = (0.5, 0.5 + 2.0 * t_acc + t_cruise);
-        let travel = |t: f64| {
-            let t = (t - start).clamp(0.0, end - start);
-            if t < t_acc {
-                0.5 * acc * t * t
-            } else if t < t_acc + t_cruise {
-                0.5 * v * t_acc + v * (t - t_acc)
-            } else {
-                let d = (end - start - t).max(0.0);
-                length - 0.5 * acc * d * d
-            }
-        };
+        let start = 0.5;
+        let (travel, end) = crate::align::testing::trapezoid(v, acc, length, start);
         let at = |t: f64| {
             let phi = turn * travel(t) / radius;
             centre + Vec3::new(radius * phi.cos(), radius * phi.sin(), 0.0)

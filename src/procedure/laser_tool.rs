@@ -652,21 +652,8 @@ mod tests {
         impl Fn(f64) -> Vec3,
     ) {
         use rand::{Rng, SeedableRng};
-        let (v, acc, length, start) = (60.0, 2000.0, 12.0, 0.1);
-        let t_acc = v / acc;
-        let t_cruise = (length - v * t_acc) / v;
-        let end = start + 2.0 * t_acc + t_cruise;
-        let travel = move |t: f64| {
-            let t = (t - start).clamp(0.0, end - start);
-            if t < t_acc {
-                0.5 * acc * t * t
-            } else if t < t_acc + t_cruise {
-                0.5 * v * t_acc + v * (t - t_acc)
-            } else {
-                let d = (end - start - t).max(0.0);
-                length - 0.5 * acc * d * d
-            }
-        };
+        let start = 0.1;
+        let (travel, end) = crate::align::testing::trapezoid(60.0, 2000.0, 12.0, start);
         let at = move |t: f64| Vec3::new(800.0 + travel(t), -200.0, 385.0);
         let cfg = crate::align::AlignConfig {
             link_delay_ms: 0.0,
@@ -691,19 +678,28 @@ mod tests {
         (track, laser, at)
     }
 
+    /// A step context over `laser` and `track` alone, at the last reading.
+    fn laser_only<'a>(
+        track: &'a crate::align::Aligner,
+        laser: &'a [LaserReading],
+        config: &'a ProcedureConfig,
+    ) -> Ctx<'a> {
+        Ctx {
+            now: laser.last().map_or(0, |r| r.stamp),
+            since: 0,
+            track,
+            laser,
+            edges: &[],
+            edges_lost: false,
+            config,
+        }
+    }
+
     #[test]
     fn the_cruise_line_places_readings_closer_than_the_interpolated_stream() {
         let (track, laser, truth) = jittered_scan();
         let config = ProcedureConfig::default();
-        let ctx = Ctx {
-            now: laser.last().map_or(0, |r| r.stamp),
-            since: 0,
-            track: &track,
-            laser: &laser,
-            edges: &[],
-            edges_lost: false,
-            config: &config,
-        };
+        let ctx = laser_only(&track, &laser, &config);
         let line = cruise_line(&ctx).expect("a cruise phase");
         // The cruise spans most of the 0.17 s constant-speed phase.
         let span = crate::time::to_secs(line.span.1 - line.span.0);
@@ -735,15 +731,7 @@ mod tests {
         let (_, laser, _) = jittered_scan();
         let track = crate::align::Aligner::new(&crate::align::AlignConfig::default());
         let config = ProcedureConfig::default();
-        let ctx = Ctx {
-            now: 0,
-            since: 0,
-            track: &track,
-            laser: &laser,
-            edges: &[],
-            edges_lost: false,
-            config: &config,
-        };
+        let ctx = laser_only(&track, &laser, &config);
         assert!(cruise_line(&ctx).is_none());
         assert!(cruise_edge(&ctx).is_none());
     }
