@@ -796,6 +796,36 @@ mod tests {
     }
 
     #[tokio::test]
+    async fn once_a_session_is_counted_ended_the_next_connection_is_admitted() {
+        let io = DaemonIo {
+            clock: VirtualClock::new(0),
+            laser: None,
+            edges: None,
+        };
+        let (addr, m, stop, task, _dir) = start(loopback_config(), io).await;
+        for round in 1..=3u64 {
+            let mut rd = BufReader::new(TcpStream::connect(addr).await.unwrap());
+            let mut line = String::new();
+            rd.get_mut().write_all(b"HELLO 1\n").await.unwrap();
+            rd.read_line(&mut line).await.unwrap();
+            assert!(line.starts_with("OK HELLO"), "round {round}: {line}");
+            line.clear();
+            rd.get_mut().write_all(b"BYE\n").await.unwrap();
+            rd.read_line(&mut line).await.unwrap();
+            drop(rd);
+            wait_for(&m.sessions_ended, round).await;
+            assert_eq!(m.sessions.load(Ordering::SeqCst), round);
+        }
+        assert_eq!(
+            m.refused.load(Ordering::SeqCst),
+            0,
+            "no connection was refused"
+        );
+        stop.send(()).unwrap();
+        task.await.unwrap().unwrap();
+    }
+
+    #[tokio::test]
     async fn idle_timeout_follows_the_injected_clock() {
         let clock = VirtualClock::new(0);
         let mut config = loopback_config();
