@@ -646,6 +646,21 @@ mod tests {
                 ..
             })
         ));
+        for drift in [-1.0, f64::NAN] {
+            let bad = AlignConfig {
+                max_drift_ppm: drift,
+                ..AlignConfig::default()
+            };
+            assert!(matches!(
+                bad.validate(),
+                Err(AlignError::BadConfig {
+                    key: "max_drift_ppm",
+                    ..
+                })
+            ));
+        }
+        let cfg: AlignConfig = toml::from_str("max_drift_ppm = 20.0").unwrap();
+        assert_eq!(cfg.max_drift_ppm, 20.0);
         let cfg: AlignConfig = toml::from_str("interpolation = \"linear\"").unwrap();
         assert_eq!(cfg.interpolation, Interpolation::Linear);
         assert!(toml::from_str::<AlignConfig>("bogus = 1").is_err());
