@@ -13,28 +13,42 @@ use procedure_support::sim::{record, SimCell};
 use procedure_support::utool::{run_loop, run_move, Blocker};
 use procedure_support::{orient, pos, Cell};
 
-const LOOP_HEIGHT: f64 = 30.0;
-const LIFT: f64 = 20.0;
+/// Loops 1-3 put the part this far past the beams (the lift, toward the tip, brings it to
+/// `NEAR`).
+const FAR: f64 = 60.0;
+const LIFT: f64 = 50.0;
+const NEAR: f64 = FAR - LIFT;
+/// The tip step goes from the end this far above the beams (nominal) to as far below.
+const TIP_TRAVEL: f64 = 5.0;
 const TIP_SPEED: f64 = 20.0;
 
 fn down() -> Rot {
     rot_from_euler_zyx_deg(0.0, 180.0, 0.0)
 }
 
-/// A U-tool record as ushape-tool would leave it: `crossing` (B) and `tframe_trans`.
+/// A U-tool record as ushape-tool would leave it: `crossing` (B) and `tframe_trans`, and
+/// the beams' 3D directions (B) in its diagnostics when its aim loops observed them.
 fn utool_record(
     name: &str,
     crossing_b: Vec3,
     tframe_trans: Vec3,
+    beam_dirs_b: Option<[Vec3; 2]>,
 ) -> cellcal::record::CalibrationRecord {
-    record(
+    let mut r = record(
         "ushape-tool",
         name,
         &[
             ("crossing", format_pos(&crossing_b)),
             ("tframe_trans", format_pos(&tframe_trans)),
         ],
-    )
+    );
+    if let Some(dirs) = beam_dirs_b {
+        let v: Vec<[f64; 3]> = dirs.iter().map(|d| [d.x, d.y, d.z]).collect();
+        r.diagnostics = serde_json::json!({
+            "solve": { "beam_dirs_b": v, "beam_inclination_unobserved": [] }
+        });
+    }
+    r
 }
 
 struct Run {
@@ -44,7 +58,8 @@ struct Run {
 }
 
 impl Run {
-    fn lp(&mut self, n: usize, centre: Vec3, rot: Rot) -> String {
+    /// Loop `n` around `centre`, started on the `start` side, turning about `normal`.
+    fn lp_from(&mut self, n: usize, centre: Vec3, rot: Rot, start: Vec3, normal: Vec3) -> String {
         run_loop(
             &mut self.sim,
             &self.utool,
@@ -52,11 +67,24 @@ impl Run {
             n,
             centre,
             rot,
-            Vec3::x(),
-            Vec3::z(),
+            start,
+            normal,
         )
     }
 
+    /// Loop `n` counter-clockwise from +x.
+    fn lp(&mut self, n: usize, centre: Vec3, rot: Rot) -> String {
+        self.lp_from(n, centre, rot, Vec3::x(), Vec3::z())
+    }
+
+    /// Twin loops `k` (counter-clockwise) and `k + 1` (clockwise) from the `start` side;
+    /// the second's reply.
+    fn twins(&mut self, k: usize, centre: Vec3, rot: Rot, start: Vec3) -> Vec3 {
+        ok_pos(&self.lp_from(k, centre, rot, start, Vec3::z()));
+        ok_pos(&self.lp_from(k + 1, centre, rot, start, -Vec3::z()))
+    }
+
+    /// A tip step along one straight line: from `from` to `to`.
     fn tip(&mut self, from: Pose, to: Pose) -> String {
         run_move(
             &mut self.sim,
@@ -69,6 +97,33 @@ impl Run {
             TIP_SPEED,
         )
     }
+
+    /// The tip step of the sequence: from `top` down to `bottom` and up to `top` again.
+    fn tip_down_up(&mut self, top: Pose, bottom: Pose) -> String {
+        self.sim.move_to(top, 100.0);
+        let (u, b) = (self.utool, self.blocker);
+        self.sim.step(
+            "BEGIN TIP 1",
+            "END TIP",
+            |robot| {
+                robot.move_l(bottom, TIP_SPEED);
+                robot.move_l(top, TIP_SPEED);
+            },
+            move |sim, t0, t1| {
+                let e = procedure_support::utool::edges(&u, &b, &sim.robot, t0 - 0.01, t1 + 0.01);
+                sim.feed_edges(&e, u.response_s);
+            },
+        )
+    }
+}
+
+/// The flange poses of the tip step around `at` (the near axis point at the crossing):
+/// the end `TIP_TRAVEL` above the beams and as far below.
+fn tip_poses(at: Vec3, rot: Rot) -> (Pose, Pose) {
+    (
+        Pose::new(at + Vec3::z() * (NEAR + TIP_TRAVEL), rot),
+        Pose::new(at + Vec3::z() * (NEAR - TIP_TRAVEL), rot),
+    )
 }
 
 fn ok_pos(reply: &str) -> Vec3 {
@@ -76,32 +131,39 @@ fn ok_pos(reply: &str) -> Vec3 {
     pos(reply.trim_start_matches("OK "))
 }
 
-/// Loops 1-3 and the tip; `flange_at_loop1` puts the part to measure 30 mm past the beams.
+/// Loops 1-10 and the tip as the sequence runs them; `flange_at_loop1` puts the part to
+/// measure `FAR` past the beams.
 fn run_procedure(run: &mut Run, start_line: &str, mount: &str, flange_at_loop1: Vec3) {
     run.sim.cell.ok(start_line);
     run.sim.cell.ok(&format!("NOM MOUNT {mount}"));
     let f1 = ok_pos(&run.lp(1, flange_at_loop1, down()));
-    let f2 = ok_pos(&run.lp(2, f1 + Vec3::z() * LIFT, down()));
-    assert!(((f2 - f1).norm() - LIFT).abs() < 1.0, "{f1} {f2}");
+    let far = run.twins(2, f1, down(), Vec3::x());
+    let f4 = ok_pos(&run.lp(4, far + Vec3::z() * LIFT, down()));
+    let near = run.twins(5, f4, down(), Vec3::x());
+    assert!(((near - far).norm() - LIFT).abs() < 2.0, "{far} {near}");
     let axis_rot = orient(&run.sim.cell.ok("GET axis_rot"));
-    let f3 = ok_pos(&run.lp(3, f1, axis_rot));
-    let from = Pose::new(f3, axis_rot);
-    let to = Pose::new(f3 + Vec3::z() * (LOOP_HEIGHT + 4.0), axis_rot);
-    ok_pos(&run.tip(from, to));
+    let axis_pos = pos(&run.sim.cell.ok("GET axis_pos"));
+    assert!((axis_pos - near).norm() < 5.0, "{axis_pos} vs {near}");
+    run.twins(7, axis_pos, axis_rot, Vec3::x());
+    let at = run.twins(9, axis_pos, axis_rot, -Vec3::x());
+    let (top, bottom) = tip_poses(at, axis_rot);
+    ok_pos(&run.tip_down_up(top, bottom));
     let r = run.sim.cell.send("FINISH");
     assert!(r.starts_with("OK DONE"), "{r}");
 }
 
 #[test]
 fn drill_tip_and_axis_from_the_beam_physics() {
-    for seed in [2u64, 8, 13] {
+    // Seed 13 with the flat beams (a record without their 3D directions).
+    for (seed, beams_3d) in [(2u64, true), (8, true), (13, false)] {
         let (truth, nominal) = Truth::draw(seed);
         let (cross, _) = truth.utool.crossing().expect("crossing");
         let drill = truth.drill;
-        let known = vec![utool_record("rodtool", cross, truth.rod.tip_e)];
+        let dirs = beams_3d.then(|| truth.utool.beams.map(|b| b.dir()));
+        let known = vec![utool_record("rodtool", cross, truth.rod.tip_e, dirs)];
         let cell = Cell::with_known(ProcedureConfig::default(), seed, known);
-        // The nominal tip 30 mm below the beams.
-        let f1 = nominal.utool.crossing + Vec3::z() * (nominal.drill.tip_e.z - LOOP_HEIGHT);
+        // The nominal tip FAR below the beams.
+        let f1 = nominal.utool.crossing + Vec3::z() * (nominal.drill.tip_e.z - FAR);
         let sim = SimCell::new(cell, Pose::new(f1 + Vec3::z() * 40.0, down()), seed);
         let mut run = Run {
             sim,
@@ -118,8 +180,10 @@ fn drill_tip_and_axis_from_the_beam_physics() {
             "seed {seed}: r {:.2} tip err {tip_err:.4} mm, axis {ang:.4} deg, {q}",
             drill.radius
         );
-        assert!(tip_err < 0.06, "seed {seed}: tip off by {tip_err:.4} mm");
-        assert!(ang < 0.2, "seed {seed}: axis off by {ang:.4} deg");
+        // 100 mm/s loops and the true crossing: the robot's 0.02 mm repeatability and, on
+        // the flat beams, r·tan(inclination) (seed 13: r 3.4 mm, ≤ 0.4°).
+        assert!(tip_err < 0.04, "seed {seed}: tip off by {tip_err:.4} mm");
+        assert!(ang < 0.06, "seed {seed}: axis off by {ang:.4} deg");
         assert_eq!(run.sim.cell.saved.len(), 1);
     }
 }
@@ -131,12 +195,12 @@ fn fixed_rod_tip_and_axis_in_the_mirror_case() {
         let u = truth.utool_on_flange;
         let (cross_e, _) = u.crossing().expect("crossing");
         let rod = truth.fixed_rod;
-        let known = vec![utool_record("flangeutool", Vec3::zeros(), cross_e)];
+        let known = vec![utool_record("flangeutool", Vec3::zeros(), cross_e, None)];
         let cell = Cell::with_known(ProcedureConfig::default(), seed, known);
-        // Flange orientation down: the crossing 120 mm below the flange; put it 30 mm
+        // Flange orientation down: the crossing 120 mm below the flange; put it FAR
         // below the rod's (nominal-ish) tip.
         let tip_guess = rod.root + Vec3::z() * 110.0;
-        let f1 = tip_guess - Vec3::z() * LOOP_HEIGHT - down() * cross_e;
+        let f1 = tip_guess - Vec3::z() * FAR - down() * cross_e;
         let sim = SimCell::new(cell, Pose::new(f1 + Vec3::z() * 60.0, down()), seed);
         let mut run = Run {
             sim,
@@ -155,8 +219,8 @@ fn fixed_rod_tip_and_axis_in_the_mirror_case() {
         let ang = angle_between_vectors_deg(&z, &(rod.tip - rod.root));
         let q = run.sim.cell.ok("GET quality");
         eprintln!("mirror seed {seed}: tip err {tip_err:.4} mm, axis {ang:.4} deg, {q}");
-        assert!(tip_err < 0.06, "seed {seed}: tip off by {tip_err:.4} mm");
-        assert!(ang < 0.2, "seed {seed}: axis off by {ang:.4} deg");
+        assert!(tip_err < 0.05, "seed {seed}: tip off by {tip_err:.4} mm");
+        assert!(ang < 0.06, "seed {seed}: axis off by {ang:.4} deg");
     }
 }
 
@@ -165,9 +229,9 @@ fn order_count_and_refusals() {
     let seed = 3;
     let (truth, nominal) = Truth::draw(seed);
     let (cross, _) = truth.utool.crossing().expect("crossing");
-    let known = vec![utool_record("rodtool", cross, truth.rod.tip_e)];
+    let known = vec![utool_record("rodtool", cross, truth.rod.tip_e, None)];
     let cell = Cell::with_known(ProcedureConfig::default(), seed, known);
-    let f1 = nominal.utool.crossing + Vec3::z() * (nominal.drill.tip_e.z - LOOP_HEIGHT);
+    let f1 = nominal.utool.crossing + Vec3::z() * (nominal.drill.tip_e.z - FAR);
     let sim = SimCell::new(cell, Pose::new(f1 + Vec3::z() * 40.0, down()), seed);
     let mut run = Run {
         sim,
@@ -181,6 +245,7 @@ fn order_count_and_refusals() {
         .starts_with("ERR 414"));
     c.ok("START ushape-object drill1 rodtool");
     assert!(c.send("GET axis_rot").starts_with("ERR 409"));
+    assert!(c.send("GET axis_pos").starts_with("ERR 409"));
     assert!(c.send("BEGIN TIP 1").starts_with("ERR 409"));
     assert!(c.send("BEGIN LOOP 2").starts_with("ERR 409"));
     assert!(c.send("BEGIN LIFT 1").starts_with("ERR 409"));
@@ -189,23 +254,31 @@ fn order_count_and_refusals() {
     assert!(c.send("END LOOP").starts_with("ERR 432"));
     let f = ok_pos(&run.lp(1, f1, down()));
     assert!(run.sim.cell.send("NOM MOUNT fixed").starts_with("ERR 409"));
-    // Loop 2 at the same height: the axis is unobservable, refused, loop 2 again.
-    let r = run.lp(2, f, down());
+    let far = run.twins(2, f, down(), Vec3::x());
+    // Loop 4 at the same height: the axis is unobservable, refused, loop 4 again.
+    let r = run.lp(4, far, down());
     assert!(r.starts_with("ERR 422"), "{r}");
+    // In another orientation: refused.
+    let tilted = rot_from_euler_zyx_deg(0.0, 0.0, 2.0) * down();
+    let r = run.lp(4, far + Vec3::z() * LIFT, tilted);
+    assert!(r.starts_with("ERR 422"), "{r}");
+    let f4 = ok_pos(&run.lp(4, far + Vec3::z() * LIFT, down()));
     assert!(run.sim.cell.send("GET axis_rot").starts_with("ERR 409"));
-    ok_pos(&run.lp(2, f + Vec3::z() * LIFT, down()));
+    run.twins(5, f4, down(), Vec3::x());
     let axis_rot = orient(&run.sim.cell.ok("GET axis_rot"));
-    // Loop 3 in the wrong orientation is refused.
+    let axis_pos = pos(&run.sim.cell.ok("GET axis_pos"));
+    // Loop 7 in the wrong orientation is refused.
     let wrong = rot_from_euler_zyx_deg(0.0, 0.0, 2.0) * axis_rot;
-    assert!(run.lp(3, f, wrong).starts_with("ERR 422"));
-    let f3 = ok_pos(&run.lp(3, f, axis_rot));
-    // A tip that never leaves the beams: 432, then the real one.
-    let from = Pose::new(f3, axis_rot);
-    let short = Pose::new(f3 + Vec3::z() * 5.0, axis_rot);
-    assert!(run.tip(from, short).starts_with("ERR 432"));
+    assert!(run.lp(7, axis_pos, wrong).starts_with("ERR 422"));
+    run.twins(7, axis_pos, axis_rot, Vec3::x());
+    assert!(run.sim.cell.send("BEGIN TIP 1").starts_with("ERR 409"));
+    let at = run.twins(9, axis_pos, axis_rot, -Vec3::x());
+    assert!(run.sim.cell.send("BEGIN LOOP 11").starts_with("ERR 409"));
+    // A tip that ends in the beams: 432, then the real one.
+    let (top, bottom) = tip_poses(at, axis_rot);
+    assert!(run.tip(top, bottom).starts_with("ERR 432"));
     assert!(run.sim.cell.send("FINISH").starts_with("ERR 432"));
-    let to = Pose::new(f3 + Vec3::z() * (LOOP_HEIGHT + 4.0), axis_rot);
-    ok_pos(&run.tip(Pose::new(f3, axis_rot), to));
+    ok_pos(&run.tip_down_up(top, bottom));
     assert!(run.sim.cell.send("BEGIN TIP 2").starts_with("ERR 409"));
     assert!(run.sim.cell.send("ABORT").starts_with("OK ABORTED"));
     assert!(run.sim.cell.saved.is_empty());

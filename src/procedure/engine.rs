@@ -484,7 +484,11 @@ impl Engine {
                 let crossing_b = self.utool_point(&name, "crossing")?;
                 // The mirror case's crossing in E: the record's tframe_trans.
                 let crossing_e = self.utool_point(&name, "tframe_trans")?;
-                Box::new(UshapeObjectRun::new(crossing_b, crossing_e))
+                let beams = self
+                    .latest("ushape-tool", &name)
+                    .ok()
+                    .and_then(|r| super::ushape_object::beam_dirs_from_record(&r.diagnostics));
+                Box::new(UshapeObjectRun::new(crossing_b, crossing_e).with_beam_dirs(beams))
             }
             ProcedureKind::UshapeAdjust => Box::new(UshapeAdjustRun::new()),
         };

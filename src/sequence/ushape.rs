@@ -293,8 +293,45 @@ pub(super) fn ushape_tool(n: &SequenceNominal) -> Result<Sequence, SequenceError
     Ok(seq)
 }
 
-/// ushape-object: loops 1–2 (axis), loop 3 with the axis perpendicular to the beams,
-/// then one lift along the axis until both beams clear at the tip.
+/// The object's lifted loops put the axis point this far above the nominal tip through
+/// the crossing, mm: close to the tip, so that an axis error moves the tip little (the
+/// drill's length is known to ±2 mm).
+pub const OBJECT_LOW_MM: f64 = 10.0;
+/// The object's lift between the first and the lifted loops (toward the tip), mm: the
+/// axis error is the loops' scatter over it.
+pub const OBJECT_LIFT_MM: f64 = 50.0;
+/// Of the object's nominal length, what must stay between the lifted loops' axis point
+/// and the flange (chuck, holder), mm.
+pub const OBJECT_FLANGE_CLEARANCE_MM: f64 = 40.0;
+/// The tip step starts with the end this far above the beams (nominal) and goes as far
+/// below, mm: the drill's ±2 mm length and a margin.
+pub const OBJECT_TIP_TRAVEL_MM: f64 = 5.0;
+
+/// Twin loops `k` (counter-clockwise) and `k + 1` (clockwise) about `centre` (a target),
+/// the second's reply (the pair's mean) into `var`.
+fn twin_loops(seq: &mut Sequence, centre: &str, k: usize, var: &str, g: &LoopGeom, approach: f64) {
+    let first = format!("posL{k}");
+    beam_loop(seq, centre, k, &first, g, approach, Turn::Counter);
+    beam_loop(seq, centre, k + 1, var, g, approach, Turn::Clockwise);
+}
+
+/// The loop `g` started on the far side of its centre (the other end of the bisector,
+/// as far from both beams).
+fn opposite_start(g: &LoopGeom) -> LoopGeom {
+    LoopGeom {
+        normal: g.normal,
+        start: -g.start,
+        radius: g.radius,
+        clearance: g.clearance,
+        speed: g.speed,
+    }
+}
+
+/// ushape-object: loop 1 finds the crossing far from the tip, twins 2–3 around it; loop 4
+/// lifted (toward the tip) finds it there, twins 5–6 around it (all in the home
+/// orientation); twins 7–8
+/// and 9–10 (started on opposite sides) in `axis_rot` around `axis_pos`; then the tip down through the beams along the axis
+/// and up again.
 pub(super) fn ushape_object(n: &SequenceNominal) -> Result<Sequence, SequenceError> {
     let home = rot("home_rot", n.home_rot)?;
     let crossing = vec3("utool.crossing", n.utool.crossing)?;
@@ -303,10 +340,19 @@ pub(super) fn ushape_object(n: &SequenceNominal) -> Result<Sequence, SequenceErr
     // The object's radius is unknown; plan the loop for the rod's.
     let g = loop_geom(n, positive("rod.radius_mm", n.rod.radius_mm)?)?;
     let m = &n.motion;
-    let h0 = positive("motion.loop_height_mm", m.loop_height_mm)?;
-    let lift = positive("motion.lift_mm", m.lift_mm)?;
     let tip_speed = positive("motion.tip_speed_mm_s", m.tip_speed_mm_s)?;
     let approach = m.transfer_speed_mm_s;
+    let (low, lift) = (OBJECT_LOW_MM, OBJECT_LIFT_MM);
+    let length = tip.norm();
+    if low + lift + OBJECT_FLANGE_CLEARANCE_MM > length {
+        return Err(SequenceError::Nominal {
+            what: "drill.tip_e".into(),
+            reason: format!(
+                "the object reaches {length:.1} mm from the flange; its loops need {} mm",
+                low + lift + OBJECT_FLANGE_CLEARANCE_MM
+            ),
+        });
+    }
 
     let mut seq = Sequence::new(Procedure::UshapeObject);
     seq.builds_on = Some(names::ROD_TOOL.into());
@@ -320,48 +366,47 @@ pub(super) fn ushape_object(n: &SequenceNominal) -> Result<Sequence, SequenceErr
         "RUN",
     );
     seq.request("NOM MOUNT flange");
-    let c1 = flange_with_axis_point_at(&crossing, &tip, &dir, h0, &home);
+    // Loops 1-3 the lift further from the tip; the lift (toward the tip) brings the
+    // axis point `low` above the tip to the crossing for loops 4-8 and the tip.
+    let c1 = flange_with_axis_point_at(&crossing, &tip, &dir, low + lift, &home);
     let l1 = seq.constant("pL1", arr(&c1), quat(&home));
     beam_loop(&mut seq, &l1, 1, "posL1", &g, approach, Turn::Counter);
-    let l1r = set_from_pos(&mut seq, "pL1r", "posL1", RotSrc::Target(l1.clone()));
-    let lifted = seq.variable("pL2");
-    seq.push(Instr::Set {
-        target: lifted.clone(),
-        trans: TransSrc::Target(l1r.clone()),
-        rot: RotSrc::Target(l1.clone()),
-    });
-    seq.say(format!("loop 2: lifted {lift} mm"));
-    let lift_v = arr(&(g.normal * lift));
-    let start = arr(&(g.start + g.normal * lift));
-    let above = arr(&(g.start + g.normal * (lift + g.clearance)));
-    seq.move_l(Place::offs(&l1r, above), approach);
-    seq.move_l(Place::offs(&l1r, start), approach);
-    seq.push(Instr::Report(true));
-    seq.request("BEGIN LOOP 2");
-    seq.push(Instr::Circle {
-        centre: Place::offs(&l1r, lift_v),
-        start: arr(&g.start),
-        normal: arr(&g.normal),
-        speed_mm_s: g.speed,
-    });
-    seq.push(Instr::PoseNow);
-    seq.request_pos("END LOOP", "posL2");
-    seq.push(Instr::Report(false));
-    seq.move_l(Place::offs(&l1r, above), approach);
+    // Twins 2-3 about loop 1's crossing: cellcal measures the residual delay where they
+    // agree, and their mean is the crossing far from the tip.
+    let l2 = set_from_pos(&mut seq, "pL2", "posL1", RotSrc::Target(l1.clone()));
+    twin_loops(&mut seq, &l2, 2, "posL3", &g, approach);
+    let l3 = set_from_pos(&mut seq, "pL3", "posL3", RotSrc::Target(l1.clone()));
+    seq.say(format!("loop 4: lifted {lift} mm"));
+    beam_loop_offset(
+        &mut seq,
+        &l3,
+        g.normal * lift,
+        (4, Turn::Counter),
+        "posL4",
+        &g,
+        approach,
+    );
+    let l5 = set_from_pos(&mut seq, "pL5", "posL4", RotSrc::Target(l1.clone()));
+    twin_loops(&mut seq, &l5, 5, "posL6", &g, approach);
     seq.request_orient("GET axis_rot", "oAxis");
-    let l3 = set_from_pos(&mut seq, "pL3", "posL1", RotSrc::Orient("oAxis".into()));
-    // Opposite to loops 1 and 2: cellcal measures the residual delay of the edge stamps
-    // where loop 3's axis point meets their axis.
-    beam_loop(&mut seq, &l3, 3, "posL3", &g, approach, Turn::Clockwise);
-    let t = set_from_pos(&mut seq, "pTip1", "posL3", RotSrc::Orient("oAxis".into()));
-    seq.say("tip: lifting along the axis until both beams clear");
-    let end = arr(&(g.normal * (h0 + 4.0)));
-    let above = arr(&(g.normal * (h0 + g.clearance)));
+    seq.request_pos("GET axis_pos", "posAxis");
+    let l7 = set_from_pos(&mut seq, "pL7", "posAxis", RotSrc::Orient("oAxis".into()));
+    twin_loops(&mut seq, &l7, 7, "posL8", &g, approach);
+    // Twins 9-10 start on the opposite side: what a loop at speed gets wrong along its
+    // start direction (both ways of a twin pair alike) comes out opposite there, and the
+    // four loops' mean places the axis near the tip for the tip.
+    twin_loops(&mut seq, &l7, 9, "posL10", &opposite_start(&g), approach);
+    let t = set_from_pos(&mut seq, "pTip1", "posL10", RotSrc::Orient("oAxis".into()));
+    seq.say("tip: down along the axis through the beams and up again");
+    let top = arr(&(g.normal * (low + OBJECT_TIP_TRAVEL_MM)));
+    let bottom = arr(&(g.normal * (low - OBJECT_TIP_TRAVEL_MM)));
+    let above = arr(&(g.normal * (low + OBJECT_TIP_TRAVEL_MM + g.clearance)));
     seq.move_l(Place::offs(&t, above), approach);
-    seq.move_l(Place::at(&t), approach);
+    seq.move_l(Place::offs(&t, top), approach);
     seq.push(Instr::Report(true));
     seq.request("BEGIN TIP 1");
-    seq.move_l(Place::offs(&t, end), tip_speed);
+    seq.move_l(Place::offs(&t, bottom), tip_speed);
+    seq.move_l(Place::offs(&t, top), tip_speed);
     seq.push(Instr::PoseNow);
     seq.request_then("END TIP", "[");
     seq.push(Instr::Report(false));
@@ -398,6 +443,56 @@ mod tests {
         let mut n = SequenceNominal::default();
         n.motion.loop_radius_mm = 6.0;
         assert!(build(Procedure::UshapeTool, &n).is_err());
+    }
+
+    #[test]
+    fn the_object_runs_twin_loops_far_and_near_then_on_the_axis_and_a_tip_down_and_up() {
+        let n = SequenceNominal::default();
+        let seq = build(Procedure::UshapeObject, &n).expect("builds");
+        let circles: Vec<([f64; 3], [f64; 3])> = seq
+            .instrs
+            .iter()
+            .filter_map(|i| match i {
+                Instr::Circle { start, normal, .. } => Some((*start, *normal)),
+                _ => None,
+            })
+            .collect();
+        assert_eq!(circles.len(), 10);
+        let dot =
+            |a: [f64; 3], b: [f64; 3]| -> f64 { a.iter().zip(b.iter()).map(|(x, y)| x * y).sum() };
+        // Twins 2-3, 5-6, 7-8, 9-10 run opposite ways; 9-10 start opposite to 7-8.
+        for k in [1, 4, 6, 8] {
+            assert!(
+                dot(circles[k].1, circles[k + 1].1) < -0.99,
+                "loops {} {}",
+                k + 1,
+                k + 2
+            );
+        }
+        assert!(dot(circles[6].0, circles[8].0) < 0.0);
+        let replies: Vec<String> = seq.reply_vars().into_iter().map(|(v, _)| v).collect();
+        assert_eq!(
+            replies,
+            [
+                "posL1", "posL2", "posL3", "posL4", "posL5", "posL6", "oAxis", "posAxis", "posL7",
+                "posL8", "posL9", "posL10"
+            ]
+        );
+        // The tip step: two moves at the tip speed, down then up.
+        let tip_moves = seq
+            .instrs
+            .iter()
+            .filter(|i| matches!(i, Instr::MoveL { speed_mm_s, .. } if *speed_mm_s == n.motion.tip_speed_mm_s))
+            .count();
+        assert_eq!(tip_moves, 2);
+    }
+
+    #[test]
+    fn an_object_too_short_for_its_lift_is_refused() {
+        let mut n = SequenceNominal::default();
+        n.drill.tip_e = [0.0, 0.0, 80.0];
+        let e = build(Procedure::UshapeObject, &n).unwrap_err();
+        assert!(e.to_string().contains("drill.tip_e"), "{e}");
     }
 
     #[test]
