@@ -97,7 +97,7 @@ fn ushape_object_runs_after_its_prerequisite_within_its_time() {
 }
 
 #[test]
-#[ignore = "tip 0.062-0.144 mm, axis 0.05-0.28 deg at 400 mm/s (seeds 1-3, 11-13; 14 seeds mean 0.096 mm, 0.145 deg): the object's own loops at speed (one way each, last beam's clear only) and the ushape-tool crossing (0.04-0.11 mm at 400 mm/s); limit 0.05 mm, 0.1 deg"]
+#[ignore = "tip 0.048-0.119 mm, axis 0.010-0.089 deg at 400 mm/s (seeds 1-6, 11-13; seed 11 0.119 mm/0.069 deg, 12 0.071/0.016): the tip error is the ushape-tool record's crossing (0.04-0.11 mm off at 400 mm/s); with the true crossing the object's own chain gives 0.010-0.049 mm, 0.010-0.089 deg (seeds 1-6, 11, 12); limit 0.05 mm, 0.1 deg"]
 fn ushape_object_meets_its_limits() {
     for seed in [11, 12] {
         let reports = run("ushape-object", seed, Some(400.0));
