@@ -1,4 +1,4 @@
-//! The timing of one loop (a full turn of a circle from standstill to standstill) fitted
+//! The timing of one loop (whole turns of a circle from standstill to standstill) fitted
 //! to all of its pose samples, instead of interpolating between neighbours.
 //!
 //! The controller reports the commanded pose exactly but stamps it with a 1 ms clock
@@ -64,6 +64,8 @@ pub const MAX_ARC_TIMING_RMS_MS: f64 = 0.45;
 const MAX_OFF_CIRCLE_MM: f64 = 0.01;
 /// A sample within this arc length (mm) of the start or the end is standing still.
 const STANDING_MM: f64 = 0.05;
+/// Most whole turns one loop may run.
+pub const MAX_LOOP_TURNS: u32 = 20;
 
 /// A loop's fitted geometry and timing. Times are in the caller's time base (ms; the
 /// aligner uses the controller's unwrapped time plus half the stamp resolution).
@@ -77,6 +79,9 @@ pub struct ArcMotion {
     pub w: [f64; 3],
     /// Radius, mm.
     pub radius_mm: f64,
+    /// Whole turns from the start to the stop.
+    #[serde(default = "one_turn")]
+    pub turns: u32,
     /// Time the flange started, ms.
     pub t0_ms: f64,
     /// Path acceleration (and deceleration), mm/s².
@@ -89,6 +94,10 @@ pub struct ArcMotion {
     pub sigma_t0_ms: f64,
     /// Moving samples fitted.
     pub samples: usize,
+}
+
+fn one_turn() -> u32 {
+    1
 }
 
 /// A trapezoidal profile over the path length `length` (mm).
@@ -251,11 +260,12 @@ struct Track<'a> {
     ts: &'a [f64],
     phis: &'a [f64],
     radius: f64,
+    turns: u32,
 }
 
 impl Track<'_> {
     fn length(&self) -> f64 {
-        TAU * self.radius
+        TAU * self.radius * f64::from(self.turns)
     }
 
     /// Sum of squared time residuals and the fitted start time for profile parameters
@@ -389,9 +399,10 @@ fn numeric_derivatives(
 }
 
 impl ArcMotion {
-    /// Fits a loop to its samples `(time ms, position mm)` in time order: one full turn
-    /// of a circle from a standstill to a standstill (samples standing still before or
-    /// after it fix the start point; without them it is fitted).
+    /// Fits a loop to its samples `(time ms, position mm)` in time order: whole turns
+    /// of a circle from a standstill to a standstill, as many as the samples sweep
+    /// (samples standing still before or after it fix the start point; without them it
+    /// is fitted).
     pub fn fit(samples: &[(f64, Vec3)]) -> Result<Self, ArcError> {
         if let Some(index) = samples
             .iter()
@@ -422,15 +433,21 @@ impl ArcMotion {
         let (Some(&phi_first), Some(&phi_last)) = (phis.first(), phis.last()) else {
             return Err(too_few(0));
         };
-        if phi_last - phi_first > TAU + STANDING_MM / radius {
-            return Err(not_circle("the samples sweep more than one turn".into()));
+        let sweep = phi_last - phi_first;
+        let turns = ((sweep - STANDING_MM / radius) / TAU).ceil().max(1.0);
+        if turns > f64::from(MAX_LOOP_TURNS) {
+            return Err(not_circle(format!(
+                "the samples sweep {turns} turns ({MAX_LOOP_TURNS} at most)"
+            )));
         }
+        let turns = turns as u32;
+        let full = TAU * f64::from(turns);
         // The turn starts where the flange stood before it, or ends where it stands
         // after it; with neither in the window the start is fitted too.
         let known_start = if lead > 0 {
             Some(phi_first)
         } else if trail > 0 {
-            Some(phi_last - TAU)
+            Some(phi_last - full)
         } else {
             None
         };
@@ -441,29 +458,44 @@ impl ArcMotion {
             ts: times.get(r.clone()).unwrap_or_default(),
             phis: phis.get(r.clone()).unwrap_or_default(),
             radius,
+            turns,
         };
         let (mut a, mut v, mut phi_s) = fit_profile(&track_of(&range), known_start);
         if known_start.is_none() {
             // A lone sample at the very start or end of the turn (no neighbour to show
-            // it stood) fixes the start; it carries no timing, so it leaves the fit.
+            // it stood) may fix the start; it carries no timing, so it leaves the fit.
+            // A sample a few hundredths of a millimetre into the ramp looks the same and
+            // would cost the early samples a millisecond (t = √(2s/a)), so each reading
+            // is kept only if it explains the times better than the free start does.
             let at_rest = |phi: f64| {
                 let s = (phi - phi_s) * radius;
-                s <= STANDING_MM || s >= TAU * radius - STANDING_MM
+                s <= STANDING_MM || s >= full * radius - STANDING_MM
             };
+            let per_dof = |r: &std::ops::Range<usize>, fit: (f64, f64, f64), params: usize| {
+                track_of(r).sse(fit.0, fit.1, fit.2).0 / r.len().saturating_sub(params).max(1) as f64
+            };
+            let mut best = per_dof(&range, (a, v, phi_s), 4);
             let first = phis.get(range.start).copied().filter(|p| at_rest(*p));
             let last = phis
                 .get(range.end.wrapping_sub(1))
                 .copied()
                 .filter(|p| at_rest(*p));
-            if let Some(p) = first {
-                known_start = Some(p);
-                range.start += 1;
-            } else if let Some(p) = last {
-                known_start = Some(p - TAU);
-                range.end -= 1;
-            }
-            if known_start.is_some() && range.len() >= MIN_ARC_SAMPLES {
-                (a, v, phi_s) = fit_profile(&track_of(&range), known_start);
+            let candidates = [
+                first.map(|p| (p, range.start + 1..range.end)),
+                last.map(|p| (p - full, range.start..range.end - 1)),
+            ];
+            for (start, r) in candidates.into_iter().flatten() {
+                if r.len() < MIN_ARC_SAMPLES {
+                    continue;
+                }
+                let fit = fit_profile(&track_of(&r), Some(start));
+                let score = per_dof(&r, fit, 3);
+                if score < best {
+                    best = score;
+                    (a, v, phi_s) = fit;
+                    known_start = Some(start);
+                    range = r;
+                }
             }
         }
         let track = track_of(&range);
@@ -486,6 +518,7 @@ impl ArcMotion {
             u: (u * c + w * s).into(),
             w: (w * c - u * s).into(),
             radius_mm: radius,
+            turns,
             t0_ms: t0 * 1e3,
             accel_mm_s2: p.accel,
             v_peak_mm_s: p.v_peak,
@@ -496,7 +529,8 @@ impl ArcMotion {
     }
 
     fn profile(&self) -> Trapezoid {
-        Trapezoid::new(TAU * self.radius_mm, self.accel_mm_s2, self.v_peak_mm_s)
+        let length = TAU * self.radius_mm * f64::from(self.turns.max(1));
+        Trapezoid::new(length, self.accel_mm_s2, self.v_peak_mm_s)
     }
 
     /// The flange position at time `t_ms`, mm (at the start point before the loop and
@@ -519,6 +553,15 @@ impl ArcMotion {
     pub fn span_ms(&self) -> (f64, f64) {
         (self.t0_ms, self.t0_ms + self.profile().duration() * 1e3)
     }
+
+    /// When the flange reached its peak speed and when it began to brake, ms: the
+    /// constant-speed stretch (empty, both at the peak, for a triangular profile).
+    pub fn cruise_ms(&self) -> (f64, f64) {
+        let p = self.profile();
+        let (start, stop) = self.span_ms();
+        let ramp = p.t_accel() * 1e3;
+        (start + ramp, stop - ramp)
+    }
 }
 
 #[cfg(test)]
@@ -535,9 +578,19 @@ mod tests {
         clockwise: bool,
         seed: u64,
     ) -> (Vec<(f64, Vec3)>, impl Fn(f64) -> Vec3) {
+        turns_samples(v, clockwise, seed, 1)
+    }
+
+    /// [`loop_samples`] for a loop of `turns` whole turns.
+    fn turns_samples(
+        v: f64,
+        clockwise: bool,
+        seed: u64,
+        turns: u32,
+    ) -> (Vec<(f64, Vec3)>, impl Fn(f64) -> Vec3) {
         let (r, a, t_start) = (15.0, 2000.0, 0.1);
         let centre = Vec3::new(600.0, 10.0, 400.0);
-        let p = Trapezoid::new(TAU * r, a, v);
+        let p = Trapezoid::new(TAU * r * f64::from(turns), a, v);
         let sign = if clockwise { -1.0 } else { 1.0 };
         let at = move |t: f64| {
             let (s, _) = p.travel(t - t_start);
@@ -593,6 +646,28 @@ mod tests {
                 let vel = m.velocity_at(t_first + 0.5 * (t_last - t_first));
                 assert!((vel.norm() - m.v_peak_mm_s).abs() < 1e-6);
             }
+        }
+    }
+
+    #[test]
+    fn a_loop_of_several_turns_is_timed_and_knows_its_cruise() {
+        for (v, turns, seed) in [(500.0, 3, 5), (300.0, 2, 6)] {
+            let (samples, truth) = turns_samples(v, seed % 2 == 0, seed, turns);
+            let m = ArcMotion::fit(&samples).unwrap();
+            assert_eq!(m.turns, turns, "{m:?}");
+            assert!((m.v_peak_mm_s - v).abs() < 2.0, "{m:?}");
+            let (t_first, t_last) = m.span_ms();
+            let (c_first, c_last) = m.cruise_ms();
+            // Ramps of v / a: 250 ms at 500 mm/s, 150 ms at 300.
+            let ramp = v / 2000.0 * 1e3;
+            assert!((c_first - t_first - ramp).abs() < 2.0, "{m:?}");
+            assert!((t_last - c_last - ramp).abs() < 2.0, "{m:?}");
+            let mut worst: f64 = 0.0;
+            for k in 0..300 {
+                let t = t_first + (t_last - t_first) * k as f64 / 299.0;
+                worst = worst.max((m.position_at(t) - truth(t / 1e3)).norm());
+            }
+            assert!(worst < v * 0.29e-3, "{v} mm/s, {turns} turns: {worst:.4} mm");
         }
     }
 

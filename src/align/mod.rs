@@ -345,7 +345,7 @@ impl Aligner {
         }
     }
 
-    /// The loop (one full turn of a circle, from standstill to standstill) in the local
+    /// The loop (whole turns of a circle, from standstill to standstill) in the local
     /// window `[from, to]`, fitted to all its pose samples ([`ArcMotion::fit`], in the
     /// controller's time base: evaluate it at [`stamp_to_ctrl`](Self::stamp_to_ctrl)).
     pub fn fit_loop(&self, from: Nanos, to: Nanos) -> Result<ArcMotion, ArcError> {

@@ -501,20 +501,45 @@ fn place_edge(
     (flange, loop_velocity(track, timing, at))
 }
 
-/// Records the loop in `ctx` (its eight edges and the pose stream around each). The
-/// edges are placed on the loop's motion fitted to all its poses ([`Aligner::fit_loop`]:
-/// the 1 ms pose stamps average out), or, when that fit is refused, by interpolating
-/// between neighbouring poses.
+/// Beam edges in one turn of a loop: each beam blocks and clears twice.
+pub const EDGES_PER_TURN: usize = 8;
+
+/// The middle turn's worth of a loop's edges (all of them for one turn): a loop of
+/// several turns runs its middle at constant speed, where a timing error of the edges
+/// only turns the pattern about the centre; the speed ramps at either end would move
+/// the crossing (the same way for opposite loops). Starts on a block, as a turn does.
+pub fn middle_turn(edges: &[EdgeEvent]) -> Result<&[EdgeEvent], ErrorReply> {
+    let n = edges.len();
+    if n == 0 || n % EDGES_PER_TURN != 0 {
+        return Err(not_enough(format!(
+            "{n} beam edges in the loop, {EDGES_PER_TURN} per turn expected; redo it"
+        )));
+    }
+    let first = (n - EDGES_PER_TURN) / 2;
+    edges
+        .get(first..first + EDGES_PER_TURN)
+        .ok_or_else(|| not_enough("loop: no middle turn"))
+}
+
+/// Whether the loop's edges at local stamps `from`..=`to` fell in its fitted
+/// constant-speed stretch.
+fn in_cruise(track: &Aligner, motion: &ArcMotion, from: Nanos, to: Nanos) -> bool {
+    let (start, stop) = motion.cruise_ms();
+    match (track.stamp_to_ctrl(from), track.stamp_to_ctrl(to)) {
+        (Ok(a), Ok(b)) => a >= start && b <= stop,
+        _ => false,
+    }
+}
+
+/// Records the loop in `ctx` (the eight edges of its middle turn, [`middle_turn`], and
+/// the pose stream around each). The edges are placed on the loop's motion fitted to
+/// all its poses ([`Aligner::fit_loop`]: the 1 ms pose stamps average out), or, when
+/// that fit is refused, by interpolating between neighbouring poses.
 pub fn record_loop(ctx: &Ctx) -> Result<LoopRecord, ErrorReply> {
     if ctx.edges_lost {
         return Err(sensor("lost edge events in the loop; redo it"));
     }
-    if ctx.edges.len() != 8 {
-        return Err(not_enough(format!(
-            "{} beam edges in the loop, 8 expected; redo it",
-            ctx.edges.len()
-        )));
-    }
+    let used = middle_turn(ctx.edges)?;
     let latency = from_ms(ctx.config.edge_extra_latency_ms);
     let timing = ctx.track.fit_loop(ctx.since, ctx.now);
     match &timing {
@@ -528,8 +553,17 @@ pub fn record_loop(ctx: &Ctx) -> Result<LoopRecord, ErrorReply> {
         Err(e) => tracing::info!(reason = %e, "loop: timing not fitted; interpolating the poses"),
     }
     let fitted = timing.as_ref().ok();
-    let mut edges = Vec::with_capacity(ctx.edges.len());
-    for e in ctx.edges {
+    let latency_of = |e: Option<&EdgeEvent>| e.map_or(0, |e| e.stamp - latency);
+    let (from, to) = (latency_of(used.first()), latency_of(used.last()));
+    let cruising = fitted.map(|m| in_cruise(ctx.track, m, from, to));
+    if cruising == Some(false) && ctx.edges.len() > EDGES_PER_TURN {
+        tracing::info!(
+            edges = ctx.edges.len(),
+            "loop: its middle turn's edges are not all at constant speed (the speed ramps are longer than planned)"
+        );
+    }
+    let mut edges = Vec::with_capacity(used.len());
+    for e in used {
         let beam = match e.beam {
             1 => 0,
             2 => 1,

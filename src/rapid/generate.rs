@@ -280,6 +280,7 @@ fn write_instr(w: &mut Writer, module: &str, instr: &Instr) -> Result<(), Genera
             centre,
             start,
             normal,
+            turns,
             speed_mm_s,
         } => {
             finite(module, "circle", start)?;
@@ -289,16 +290,16 @@ fn write_instr(w: &mut Writer, module: &str, instr: &Instr) -> Result<(), Genera
             let q = n.cross(&s);
             let at = |v: nalgebra::Vector3<f64>| place(&offset_place(centre, [v.x, v.y, v.z]));
             let v = speed_name(*speed_mm_s);
-            w.line(&format!(
-                "MoveC {}, {}, {v}, z1, tool0 \\WObj:=wobj0;",
-                at(q),
-                at(-s)
-            ));
-            w.line(&format!(
-                "MoveC {}, {}, {v}, fine, tool0 \\WObj:=wobj0;",
-                at(-q),
-                at(s)
-            ));
+            let halves = 2 * (*turns).max(1);
+            for k in 0..halves {
+                let (via, to) = if k % 2 == 0 { (q, -s) } else { (-q, s) };
+                let zone = if k + 1 == halves { "fine" } else { "z1" };
+                w.line(&format!(
+                    "MoveC {}, {}, {v}, {zone}, tool0 \\WObj:=wobj0;",
+                    at(via),
+                    at(to)
+                ));
+            }
         }
         Instr::Wait { seconds } => {
             finite(module, "WaitTime", &[*seconds])?;
@@ -566,6 +567,7 @@ mod tests {
             centre: Place::at("pC"),
             start: [10.0, 0.0, 0.0],
             normal: [0.0, 0.0, 1.0],
+            turns: 1,
             speed_mm_s: 300.0,
         });
         let mut w = Writer {
@@ -578,6 +580,28 @@ mod tests {
             "MoveC Offs(pC,0,10,0), Offs(pC,-10,0,0), vCc300, z1, tool0 \\WObj:=wobj0;\n\
              MoveC Offs(pC,0,-10,0), Offs(pC,10,0,0), vCc300, fine, tool0 \\WObj:=wobj0;\n"
         );
+    }
+
+    #[test]
+    fn a_loop_of_two_turns_is_four_movec_blended_until_the_last() {
+        let mut seq = Sequence::new(sequence::Procedure::UshapeTool);
+        seq.push(Instr::Circle {
+            centre: Place::at("pC"),
+            start: [10.0, 0.0, 0.0],
+            normal: [0.0, 0.0, 1.0],
+            turns: 2,
+            speed_mm_s: 300.0,
+        });
+        let mut w = Writer {
+            text: String::new(),
+            indent: 0,
+        };
+        write_instr(&mut w, "M", &seq.instrs[0]).expect("writes");
+        let lines: Vec<&str> = w.text.lines().collect();
+        assert_eq!(lines.len(), 4, "{}", w.text);
+        assert_eq!(lines.iter().filter(|l| l.contains(", z1,")).count(), 3);
+        assert!(lines[3].contains("Offs(pC,10,0,0), vCc300, fine"), "{}", lines[3]);
+        assert_eq!(lines[0], lines[2]);
     }
 
     #[test]

@@ -178,8 +178,9 @@ pub enum Instr {
         /// TCP speed, mm/s.
         speed_mm_s: f64,
     },
-    /// A full loop from the current position around `centre`, in the plane normal to
-    /// `normal`, counter-clockwise about it (two `MoveC` in RAPID). The current position
+    /// `turns` full loops from the current position around `centre`, in the plane normal
+    /// to `normal`, counter-clockwise about it (two `MoveC` per turn in RAPID, blended
+    /// through a zone so the speed carries over from turn to turn). The current position
     /// must be `centre + start`.
     Circle {
         /// The loop's centre.
@@ -188,6 +189,8 @@ pub enum Instr {
         start: [f64; 3],
         /// The loop plane's normal, in B.
         normal: [f64; 3],
+        /// Whole turns, one motion from standstill to standstill (0 is taken as 1).
+        turns: u32,
         /// TCP speed, mm/s.
         speed_mm_s: f64,
     },

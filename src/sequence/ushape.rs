@@ -17,6 +17,33 @@ struct LoopGeom {
     radius: f64,
     clearance: f64,
     speed: f64,
+    /// Whole turns per loop: enough that one turn of beam edges falls where the loop
+    /// runs at constant speed ([`loop_turns`]).
+    turns: u32,
+}
+
+/// The path acceleration the loops are planned for, mm/s² (the virtual controller's;
+/// a robot that accelerates harder only lengthens the constant-speed stretch).
+pub const LOOP_PLAN_ACCEL_MM_S2: f64 = 2000.0;
+/// Arc length kept between the speed ramps and the edges the daemon uses, mm.
+const LOOP_CRUISE_MARGIN_MM: f64 = 2.0;
+
+/// Whole turns for a loop of `radius` at `speed` whose first beam edge comes `free_arc`
+/// mm after the start: one turn when the speed ramps fit before the first edge and after
+/// the last, else enough that the constant-speed stretch holds a full turn of edges
+/// (the daemon solves those): at 500 mm/s the ramps take 62.5 mm each, two thirds of a
+/// 15 mm loop. At constant speed a residual timing error only turns the edge pattern
+/// about the loop's centre; in the ramps it moves the crossing along the start line
+/// (the same way for opposite loops, so their mean keeps it).
+fn loop_turns(radius: f64, speed: f64, free_arc: f64) -> u32 {
+    let ramp = speed * speed / (2.0 * LOOP_PLAN_ACCEL_MM_S2);
+    if ramp + LOOP_CRUISE_MARGIN_MM <= free_arc {
+        return 1;
+    }
+    let turn = std::f64::consts::TAU * radius;
+    let turns = 1.0 + 2.0 * (ramp + LOOP_CRUISE_MARGIN_MM) / turn;
+    // Bounded: a loop speed the robot cannot reach is clamped by it anyway.
+    turns.ceil().clamp(1.0, 20.0) as u32
 }
 
 fn loop_geom(n: &SequenceNominal, object_radius: f64) -> Result<LoopGeom, SequenceError> {
@@ -45,12 +72,15 @@ fn loop_geom(n: &SequenceNominal, object_radius: f64) -> Result<LoopGeom, Sequen
             ),
         });
     }
+    // The rod first touches a beam where its centre is `object_radius` from the line.
+    let free_arc = radius * (sin_half.asin() - (object_radius / radius).asin());
     Ok(LoopGeom {
         normal,
         start: start_dir * radius,
         radius,
         clearance,
         speed,
+        turns: loop_turns(radius, speed, free_arc),
     })
 }
 
@@ -105,9 +135,10 @@ fn beam_loop_offset(
     let start = arr(&(shift + g.start));
     let above = arr(&(shift + g.start + g.normal * g.clearance));
     seq.say(format!(
-        "loop {k}: around the crossing, radius {} mm, {}",
+        "loop {k}: around the crossing, radius {} mm, {}, {} turns",
         g.radius,
-        turn.name()
+        turn.name(),
+        g.turns
     ));
     seq.move_l(Place::offs(centre, above), approach);
     seq.move_l(Place::offs(centre, start), approach);
@@ -117,6 +148,7 @@ fn beam_loop_offset(
         centre: Place::offs(centre, arr(&shift)),
         start: arr(&g.start),
         normal: turn.normal(g),
+        turns: g.turns,
         speed_mm_s: g.speed,
     });
     seq.push(Instr::PoseNow);
@@ -183,6 +215,7 @@ pub(super) fn ushape_tool(n: &SequenceNominal) -> Result<Sequence, SequenceError
         centre: Place::offs(&l2r, lifted),
         start: arr(&g.start),
         normal: arr(&g.normal),
+        turns: g.turns,
         speed_mm_s: g.speed,
     });
     seq.push(Instr::PoseNow);
@@ -342,6 +375,7 @@ pub(super) fn ushape_object(n: &SequenceNominal) -> Result<Sequence, SequenceErr
         centre: Place::offs(&l1r, lift_v),
         start: arr(&g.start),
         normal: arr(&g.normal),
+        turns: g.turns,
         speed_mm_s: g.speed,
     });
     seq.push(Instr::PoseNow);
@@ -391,6 +425,26 @@ mod tests {
             let dist = b.cross(&g.start).norm();
             assert!(dist > n.rod.radius_mm + 2.0, "{dist}");
         }
+    }
+
+    #[test]
+    fn fast_loops_turn_until_a_full_turn_runs_at_constant_speed() {
+        let mut n = SequenceNominal::default();
+        for (speed, turns) in [(50.0, 1), (300.0, 2), (400.0, 2), (500.0, 3)] {
+            n.motion.loop_speed_mm_s = speed;
+            let g = loop_geom(&n, n.rod.radius_mm).expect("geom");
+            assert_eq!(g.turns, turns, "{speed} mm/s");
+            let ramp = speed * speed / (2.0 * LOOP_PLAN_ACCEL_MM_S2);
+            let turn = std::f64::consts::TAU * g.radius;
+            if turns > 1 {
+                assert!(f64::from(turns) * turn - 2.0 * ramp >= turn, "{speed} mm/s");
+            }
+        }
+        let seq = build(Procedure::UshapeTool, &n).expect("builds");
+        assert!(seq
+            .instrs
+            .iter()
+            .all(|i| !matches!(i, Instr::Circle { turns, .. } if *turns != 3)));
     }
 
     #[test]

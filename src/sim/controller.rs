@@ -229,11 +229,13 @@ impl VirtualController {
                 Instr::Circle {
                     centre,
                     normal,
+                    turns,
                     speed_mm_s,
                     ..
                 } => {
                     let c = self.place(&centre)?;
-                    robot.circle(c.trans, Vec3::from(normal), 1.0, false, speed_mm_s);
+                    let turns = f64::from(turns.max(1));
+                    robot.circle(c.trans, Vec3::from(normal), turns, false, speed_mm_s);
                 }
                 Instr::Wait { seconds } => {
                     robot.wait(seconds);
