@@ -427,6 +427,9 @@ struct RecordedEdge {
 #[derive(Debug, Clone, PartialEq)]
 pub struct LoopRecord {
     edges: Vec<RecordedEdge>,
+    /// Where each turn's worth of edges solved starts in `edges` (one turn of 8 edges
+    /// each; several when the constant-speed stretch holds more than a turn).
+    windows: Vec<usize>,
     hysteresis_mm: f64,
     timing: Result<ArcMotion, String>,
 }
@@ -521,25 +524,38 @@ pub fn middle_turn(edges: &[EdgeEvent]) -> Result<&[EdgeEvent], ErrorReply> {
         .ok_or_else(|| not_enough("loop: no middle turn"))
 }
 
-/// Whether the loop's edges at local stamps `from`..=`to` fell in its fitted
-/// constant-speed stretch.
-fn in_cruise(track: &Aligner, motion: &ArcMotion, from: Nanos, to: Nanos) -> bool {
-    let (start, stop) = motion.cruise_ms();
-    match (track.stamp_to_ctrl(from), track.stamp_to_ctrl(to)) {
-        (Ok(a), Ok(b)) => a >= start && b <= stop,
-        _ => false,
+/// Which edges of a loop are solved, `(first, windows)`: each window is a turn's worth
+/// (8) of edges starting on a block at `first + w`. With a fitted motion, every such
+/// turn inside the constant-speed stretch (the speed ramps would move the crossing);
+/// without one, or when no turn fits in it, the middle turn ([`middle_turn`]).
+fn loop_windows(
+    edges: &[EdgeEvent],
+    cruising: impl Fn(&EdgeEvent) -> bool,
+) -> Result<(usize, Vec<usize>), ErrorReply> {
+    let middle = middle_turn(edges)?;
+    let mid = (edges.len() - middle.len()) / 2;
+    let starts: Vec<usize> = (0..=edges.len() - EDGES_PER_TURN)
+        .step_by(2)
+        .filter(|&s| {
+            edges
+                .get(s..s + EDGES_PER_TURN)
+                .is_some_and(|w| w.iter().all(&cruising))
+        })
+        .collect();
+    match starts.first() {
+        Some(&first) => Ok((first, starts.iter().map(|s| s - first).collect())),
+        None => Ok((mid, vec![0])),
     }
 }
 
-/// Records the loop in `ctx` (the eight edges of its middle turn, [`middle_turn`], and
-/// the pose stream around each). The edges are placed on the loop's motion fitted to
+/// Records the loop in `ctx` (the turns' worth of its edges at constant speed,
+/// [`loop_windows`], and the pose stream around each). The edges are placed on the loop's motion fitted to
 /// all its poses ([`Aligner::fit_loop`]: the 1 ms pose stamps average out), or, when
 /// that fit is refused, by interpolating between neighbouring poses.
 pub fn record_loop(ctx: &Ctx) -> Result<LoopRecord, ErrorReply> {
     if ctx.edges_lost {
         return Err(sensor("lost edge events in the loop; redo it"));
     }
-    let used = middle_turn(ctx.edges)?;
     let latency = from_ms(ctx.config.edge_extra_latency_ms);
     let timing = ctx.track.fit_loop(ctx.since, ctx.now);
     match &timing {
@@ -553,13 +569,23 @@ pub fn record_loop(ctx: &Ctx) -> Result<LoopRecord, ErrorReply> {
         Err(e) => tracing::info!(reason = %e, "loop: timing not fitted; interpolating the poses"),
     }
     let fitted = timing.as_ref().ok();
-    let latency_of = |e: Option<&EdgeEvent>| e.map_or(0, |e| e.stamp - latency);
-    let (from, to) = (latency_of(used.first()), latency_of(used.last()));
-    let cruising = fitted.map(|m| in_cruise(ctx.track, m, from, to));
-    if cruising == Some(false) && ctx.edges.len() > EDGES_PER_TURN {
-        tracing::info!(
+    let cruising = |e: &EdgeEvent| {
+        fitted.is_some_and(|m| {
+            let (start, stop) = m.cruise_ms();
+            ctx.track
+                .stamp_to_ctrl(e.stamp - latency)
+                .is_ok_and(|c| c >= start && c <= stop)
+        })
+    };
+    let (first, windows) = loop_windows(ctx.edges, cruising)?;
+    let last = first + windows.last().copied().unwrap_or(0) + EDGES_PER_TURN;
+    let used = ctx.edges.get(first..last).unwrap_or_default();
+    if ctx.edges.len() > EDGES_PER_TURN {
+        tracing::debug!(
             edges = ctx.edges.len(),
-            "loop: its middle turn's edges are not all at constant speed (the speed ramps are longer than planned)"
+            first,
+            turns_solved = windows.len(),
+            "loop: the turns' worth of edges at constant speed"
         );
     }
     let mut edges = Vec::with_capacity(used.len());
@@ -584,6 +610,7 @@ pub fn record_loop(ctx: &Ctx) -> Result<LoopRecord, ErrorReply> {
     }
     Ok(LoopRecord {
         edges,
+        windows,
         hysteresis_mm: ctx.config.hysteresis_mm,
         timing: timing.map_err(|e| e.to_string()),
     })
@@ -638,7 +665,20 @@ impl LoopRecord {
     /// carry ±0.05 mm of timing noise at 300 mm/s. The delay that is removed comes from
     /// two loops run in opposite directions ([`delay_from_opposite_loops`]).
     pub fn solve(&self, delay: Nanos) -> Result<LoopFix, ErrorReply> {
-        let sightings = self.sightings(delay)?;
+        let fixes = self
+            .windows
+            .iter()
+            .map(|&w| {
+                let window = self.edges.get(w..w + EDGES_PER_TURN).unwrap_or_default();
+                self.solve_turn(window, delay)
+            })
+            .collect::<Result<Vec<_>, _>>()?;
+        combine_turns(fixes)
+    }
+
+    /// [`solve`](Self::solve) for one turn's worth of edges.
+    fn solve_turn(&self, window: &[RecordedEdge], delay: Nanos) -> Result<LoopFix, ErrorReply> {
+        let sightings = Self::sightings(window, delay)?;
         let raw = ushape::solve_loop(&sightings.edges).map_err(loop_error)?;
         let residual_delay = loop_delay(&sightings, &raw.beam_dirs);
         match &residual_delay {
@@ -691,13 +731,13 @@ impl LoopRecord {
     }
 
     /// The loop's edges placed on the pose stream under `delay`.
-    fn sightings(&self, delay: Nanos) -> Result<Sightings, ErrorReply> {
+    fn sightings(window: &[RecordedEdge], delay: Nanos) -> Result<Sightings, ErrorReply> {
         let mut out = Sightings {
-            edges: Vec::with_capacity(self.edges.len()),
-            rots: Vec::with_capacity(self.edges.len()),
-            velocities: Vec::with_capacity(self.edges.len()),
+            edges: Vec::with_capacity(window.len()),
+            rots: Vec::with_capacity(window.len()),
+            velocities: Vec::with_capacity(window.len()),
         };
-        for e in &self.edges {
+        for e in window {
             out.edges.push(LoopEdge {
                 beam: e.beam,
                 blocked: e.blocked,
@@ -708,6 +748,32 @@ impl LoopRecord {
         }
         Ok(out)
     }
+}
+
+/// One loop's result from the turns it was solved over: the middle turn's, with the
+/// crossing the mean of every turn's and each beam's direction their mean (signs
+/// aligned to the middle turn's), so that the turns' independent noise averages down.
+fn combine_turns(mut fixes: Vec<LoopFix>) -> Result<LoopFix, ErrorReply> {
+    let n = fixes.len();
+    if n <= 1 {
+        return fixes.pop().ok_or_else(|| not_enough("loop: no turn solved"));
+    }
+    let crossing = fixes.iter().map(LoopFix::crossing).sum::<Vec3>() / n as f64;
+    let mut out = fixes.swap_remove(n / 2);
+    let base = out.result.beam_dirs;
+    let mut sums = base;
+    for f in &fixes {
+        for (sum, (d, b)) in sums.iter_mut().zip(f.result.beam_dirs.iter().zip(base)) {
+            *sum += if d.dot(&b) < 0.0 { -d } else { *d };
+        }
+    }
+    for (out_dir, sum) in out.result.beam_dirs.iter_mut().zip(sums) {
+        *out_dir = finite_or(&sum.normalize(), "loop: the turns' mean beam direction")?;
+    }
+    out.result.crossing_flange = crossing;
+    let [d1, d2] = out.result.beam_dirs;
+    out.plane_normal = finite_or(&d1.cross(&d2).normalize(), "beam-plane normal")?;
+    Ok(out)
 }
 
 /// The residual delay two loops run in opposite directions about the same crossing, in

@@ -27,6 +27,9 @@ struct LoopGeom {
 pub const LOOP_PLAN_ACCEL_MM_S2: f64 = 2000.0;
 /// Arc length kept between the speed ramps and the edges the daemon uses, mm.
 const LOOP_CRUISE_MARGIN_MM: f64 = 2.0;
+/// Turns at constant speed a fast loop is planned for: one and a half hold three
+/// overlapping turns' worth of edges (the daemon averages them).
+const CRUISE_TURNS: f64 = 1.5;
 
 /// Whole turns for a loop of `radius` at `speed` whose first beam edge comes `free_arc`
 /// mm after the start: one turn when the speed ramps fit before the first edge and after
@@ -41,7 +44,7 @@ fn loop_turns(radius: f64, speed: f64, free_arc: f64) -> u32 {
         return 1;
     }
     let turn = std::f64::consts::TAU * radius;
-    let turns = 1.0 + 2.0 * (ramp + LOOP_CRUISE_MARGIN_MM) / turn;
+    let turns = CRUISE_TURNS + 2.0 * (ramp + LOOP_CRUISE_MARGIN_MM) / turn;
     // Bounded: a loop speed the robot cannot reach is clamped by it anyway.
     turns.ceil().clamp(1.0, 20.0) as u32
 }
