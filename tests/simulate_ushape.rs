@@ -2,9 +2,9 @@
 //! the edge pipeline, the virtual controller running the sequences), on fixed seeds.
 //!
 //! The limits are the issue's: ushape-tool within 0.05 mm of the true rod TCP in 60 s,
-//! ushape-object within 0.05 mm and 0.1° in 30 s. ushape-tool meets its limit at 50 mm/s;
-//! the tests at the loops' full speed are ignored until the chain meets them there
-//! (figures in their reasons); the runs themselves are checked.
+//! ushape-object within 0.05 mm and 0.1° in 30 s. ushape-tool meets its limit at 50 mm/s
+//! and at the loops' full speed (300–500 mm/s); tests a chain does not meet yet are
+//! ignored (figures in their reasons); the runs themselves are checked.
 
 use cellcal::cli::simulate::{simulate, SimulateArgs};
 use cellcal::sim::cell::ProcedureReport;
@@ -62,7 +62,8 @@ fn ushape_tool_meets_the_precision_limit_at_50_mm_s() {
 }
 
 #[test]
-#[ignore = "TCP 0.027-0.068 mm at 300 mm/s, 0.036-0.088 at 500 (seeds 1-3, 11-13; 14 seeds: mean 0.054/0.056, max 0.099/0.091), 0.058-0.119 at 400 (the loop's profile barely cruises there); with twin loops each way for the lift and each aim the delay cancels, but the opposite pairs' mean still misses the crossing by 0.01-0.06 mm at 500 mm/s (not a delay, cause not found), and the beam inclinations fitted from those aims move the TCP by ~0.03 mm; limit 0.05 mm"]
+// Measured 0.012-0.043 mm at 300 mm/s and 0.011-0.034 at 500 (seeds 1-3, 11-13), 28-32 s:
+// the loops run whole turns and are solved on the turns at constant speed.
 fn ushape_tool_meets_the_precision_limit_at_full_speed() {
     for seed in [11, 12, 13] {
         for speed in [300.0, 500.0] {

@@ -76,7 +76,8 @@ fn loops_at_50_mm_s_find_the_crossing_within_0_03_mm() {
 }
 
 #[test]
-#[ignore = "loop 2 0.010-0.037 mm at 300 mm/s and 0.022-0.064 mm at 500 mm/s on seeds 1-3 (was 0.007-0.09 / 0.064-0.092) with the loop timing fitted to all its poses: seed 1 keeps ~0.04-0.06 mm common to the opposite loops 1 and 2 (not a delay: no delay brings either below 0.06 mm at 500 mm/s), cause not found; limit 0.03 mm"]
+// Measured 0.002-0.006 mm at 300 mm/s and 0.002-0.008 at 500 on seeds 1-5 (was
+// 0.010-0.064 when a single turn put the edges in the speed ramps).
 fn loops_at_full_speed_find_the_crossing_within_0_03_mm() {
     for seed in [1, 2] {
         for speed in [300.0, 500.0] {

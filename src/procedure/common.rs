@@ -1109,10 +1109,20 @@ mod tests {
 
     /// [`loop_window`] counter-clockwise (`turn` 1) or clockwise (`turn` −1).
     fn loop_window_turning(delay_s: f64, turn: f64) -> (Aligner, Vec<EdgeEvent>, Vec3) {
+        loop_window_of(delay_s, turn, 1.0, 300.0)
+    }
+
+    /// [`loop_window_turning`] of `turns` whole turns at `v` mm/s.
+    fn loop_window_of(
+        delay_s: f64,
+        turn: f64,
+        turns: f64,
+        v: f64,
+    ) -> (Aligner, Vec<EdgeEvent>, Vec3) {
         let centre = Vec3::new(600.0, 0.0, 400.0);
         let cross = centre + Vec3::new(0.3, -0.2, 0.0);
-        let (v, acc, radius, rod, hyst) = (300.0, 2000.0, 15.0, 4.0, 0.05);
-        let length = std::f64::consts::TAU * radius;
+        let (acc, radius, rod, hyst) = (2000.0, 15.0, 4.0, 0.05);
+        let length = std::f64::consts::TAU * radius * turns;
         let start = 0.5;
         let (travel, end) = crate::align::testing::trapezoid(v, acc, length, start);
         let at = |t: f64| {
@@ -1187,6 +1197,46 @@ mod tests {
             config: &config,
         };
         record_loop(&ctx).unwrap()
+    }
+
+    #[test]
+    fn a_loop_of_several_turns_is_solved_on_its_turns_at_constant_speed() {
+        let miss = |delay_s: f64, turns: f64| {
+            let (track, edges, cross) = loop_window_of(delay_s, 1.0, turns, 500.0);
+            assert_eq!(edges.len(), 8 * turns as usize);
+            let rec = record_edges(&track, &edges);
+            let fix = rec.solve(0).unwrap();
+            (rec.windows.len(), (fix.crossing() - cross).norm())
+        };
+        // 500 mm/s: the ramps take 62.5 mm each, 0.66 of a turn; three turns leave
+        // 1.67 turns at constant speed, three turns' worth of edges.
+        let (windows, exact) = miss(0.0, 3.0);
+        assert_eq!(windows, 3);
+        assert!(exact < 0.002, "{exact}");
+        // An unremoved 1 ms delay of the stamps: at constant speed it turns the edge
+        // pattern about the loop's centre (0.36 mm from the crossing: 0.012 mm); in the
+        // ramps of a single turn it moves the crossing far more.
+        let (_, late) = miss(1e-3, 3.0);
+        let (one, late_one) = miss(1e-3, 1.0);
+        assert_eq!(one, 1);
+        assert!(late < 0.015, "{late}");
+        assert!(late_one > 3.0 * late, "{late_one} vs {late}");
+    }
+
+    #[test]
+    fn a_loop_is_refused_unless_its_edges_are_whole_turns() {
+        let (_, edges, _) = loop_window(0.0);
+        assert!(middle_turn(&edges).is_ok());
+        assert!(middle_turn(&edges[..7]).is_err());
+        assert!(middle_turn(&[]).is_err());
+        let twelve: Vec<EdgeEvent> = edges.iter().chain(&edges[..4]).copied().collect();
+        assert!(middle_turn(&twelve).is_err());
+        let sixteen: Vec<EdgeEvent> = edges.iter().chain(&edges).copied().collect();
+        let middle = middle_turn(&sixteen).unwrap();
+        assert_eq!(middle.first().map(|e| e.seq), Some(edges[4].seq));
+        // Without a fitted motion the middle turn alone is solved.
+        assert_eq!(loop_windows(&sixteen, |_| false).unwrap(), (4, vec![0]));
+        assert_eq!(loop_windows(&sixteen, |_| true).unwrap(), (0, vec![0, 2, 4, 6, 8]));
     }
 
     #[test]

@@ -33,9 +33,9 @@ const CRUISE_TURNS: f64 = 1.5;
 
 /// Whole turns for a loop of `radius` at `speed` whose first beam edge comes `free_arc`
 /// mm after the start: one turn when the speed ramps fit before the first edge and after
-/// the last, else enough that the constant-speed stretch holds a full turn of edges
-/// (the daemon solves those): at 500 mm/s the ramps take 62.5 mm each, two thirds of a
-/// 15 mm loop. At constant speed a residual timing error only turns the edge pattern
+/// the last, else enough that the constant-speed stretch holds [`CRUISE_TURNS`] of
+/// edges (the daemon solves those): at 500 mm/s the ramps take 62.5 mm each, two thirds
+/// of a 15 mm loop. At constant speed a residual timing error only turns the edge pattern
 /// about the loop's centre; in the ramps it moves the crossing along the start line
 /// (the same way for opposite loops, so their mean keeps it).
 fn loop_turns(radius: f64, speed: f64, free_arc: f64) -> u32 {
@@ -433,14 +433,15 @@ mod tests {
     #[test]
     fn fast_loops_turn_until_a_full_turn_runs_at_constant_speed() {
         let mut n = SequenceNominal::default();
-        for (speed, turns) in [(50.0, 1), (300.0, 2), (400.0, 2), (500.0, 3)] {
+        for (speed, turns) in [(50.0, 1), (100.0, 1), (200.0, 2), (300.0, 3), (500.0, 3)] {
             n.motion.loop_speed_mm_s = speed;
             let g = loop_geom(&n, n.rod.radius_mm).expect("geom");
             assert_eq!(g.turns, turns, "{speed} mm/s");
             let ramp = speed * speed / (2.0 * LOOP_PLAN_ACCEL_MM_S2);
             let turn = std::f64::consts::TAU * g.radius;
             if turns > 1 {
-                assert!(f64::from(turns) * turn - 2.0 * ramp >= turn, "{speed} mm/s");
+                let cruise = f64::from(turns) * turn - 2.0 * ramp;
+                assert!(cruise >= CRUISE_TURNS * turn, "{speed} mm/s");
             }
         }
         let seq = build(Procedure::UshapeTool, &n).expect("builds");
