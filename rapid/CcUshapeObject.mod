@@ -23,11 +23,13 @@ MODULE CcUshapeObject
     TPWrite "ushape-object: coaxial object on the flange";
     CcRequest "START ushape-object tCcDrill tCcRod", "OK RUN";
     CcRequest "NOM MOUNT flange", "OK";
-    TPWrite "loop 1: around the crossing, radius 15 mm, counter-clockwise, 3 turns";
+    TPWrite "loop 1: around the crossing, radius 15 mm, counter-clockwise, 4 turns";
     MoveL Offs(pL1,15,0,25), vCc500, fine, tool0 \WObj:=wobj0;
     MoveL Offs(pL1,15,0,0), vCc500, fine, tool0 \WObj:=wobj0;
     CcReportOn;
     CcRequest "BEGIN LOOP 1", "OK";
+    MoveC Offs(pL1,0,15,0), Offs(pL1,-15,0,0), vCc400, z1, tool0 \WObj:=wobj0;
+    MoveC Offs(pL1,0,-15,0), Offs(pL1,15,0,0), vCc400, z1, tool0 \WObj:=wobj0;
     MoveC Offs(pL1,0,15,0), Offs(pL1,-15,0,0), vCc400, z1, tool0 \WObj:=wobj0;
     MoveC Offs(pL1,0,-15,0), Offs(pL1,15,0,0), vCc400, z1, tool0 \WObj:=wobj0;
     MoveC Offs(pL1,0,15,0), Offs(pL1,-15,0,0), vCc400, z1, tool0 \WObj:=wobj0;
@@ -52,6 +54,8 @@ MODULE CcUshapeObject
     MoveC Offs(pL1r,0,15,20), Offs(pL1r,-15,0,20), vCc400, z1, tool0 \WObj:=wobj0;
     MoveC Offs(pL1r,0,-15,20), Offs(pL1r,15,0,20), vCc400, z1, tool0 \WObj:=wobj0;
     MoveC Offs(pL1r,0,15,20), Offs(pL1r,-15,0,20), vCc400, z1, tool0 \WObj:=wobj0;
+    MoveC Offs(pL1r,0,-15,20), Offs(pL1r,15,0,20), vCc400, z1, tool0 \WObj:=wobj0;
+    MoveC Offs(pL1r,0,15,20), Offs(pL1r,-15,0,20), vCc400, z1, tool0 \WObj:=wobj0;
     MoveC Offs(pL1r,0,-15,20), Offs(pL1r,15,0,20), vCc400, fine, tool0 \WObj:=wobj0;
     CcPoseNow;
     CcRequestPos "END LOOP", posL2;
@@ -61,11 +65,13 @@ MODULE CcUshapeObject
     pL3 := CRobT(\Tool:=tool0 \WObj:=wobj0);
     pL3.rot := oAxis;
     pL3.trans := posL1;
-    TPWrite "loop 3: around the crossing, radius 15 mm, clockwise, 3 turns";
+    TPWrite "loop 3: around the crossing, radius 15 mm, clockwise, 4 turns";
     MoveL Offs(pL3,15,0,25), vCc500, fine, tool0 \WObj:=wobj0;
     MoveL Offs(pL3,15,0,0), vCc500, fine, tool0 \WObj:=wobj0;
     CcReportOn;
     CcRequest "BEGIN LOOP 3", "OK";
+    MoveC Offs(pL3,0,-15,0), Offs(pL3,-15,0,0), vCc400, z1, tool0 \WObj:=wobj0;
+    MoveC Offs(pL3,0,15,0), Offs(pL3,15,0,0), vCc400, z1, tool0 \WObj:=wobj0;
     MoveC Offs(pL3,0,-15,0), Offs(pL3,-15,0,0), vCc400, z1, tool0 \WObj:=wobj0;
     MoveC Offs(pL3,0,15,0), Offs(pL3,15,0,0), vCc400, z1, tool0 \WObj:=wobj0;
     MoveC Offs(pL3,0,-15,0), Offs(pL3,-15,0,0), vCc400, z1, tool0 \WObj:=wobj0;

@@ -62,8 +62,9 @@ fn ushape_tool_meets_the_precision_limit_at_50_mm_s() {
 }
 
 #[test]
-// Measured 0.012-0.043 mm at 300 mm/s and 0.011-0.034 at 500 (seeds 1-3, 11-13), 28-32 s:
-// the loops run whole turns and are solved on the turns at constant speed.
+// Measured 0.020-0.038 mm at 300 mm/s and 0.022-0.037 at 500 (seeds 1-3, 11-13), 31-36 s
+// (14 seeds: mean 0.025/0.026, max 0.046/0.052): the loops run whole turns and are solved
+// on the turns at constant speed.
 fn ushape_tool_meets_the_precision_limit_at_full_speed() {
     for seed in [11, 12, 13] {
         for speed in [300.0, 500.0] {

@@ -76,7 +76,7 @@ fn loops_at_50_mm_s_find_the_crossing_within_0_03_mm() {
 }
 
 #[test]
-// Measured 0.002-0.006 mm at 300 mm/s and 0.002-0.008 at 500 on seeds 1-5 (was
+// Measured 0.003-0.006 mm at 300 mm/s and 0.003-0.007 at 500 on seeds 1-5 (was
 // 0.010-0.064 when a single turn put the edges in the speed ramps).
 fn loops_at_full_speed_find_the_crossing_within_0_03_mm() {
     for seed in [1, 2] {

@@ -27,9 +27,10 @@ struct LoopGeom {
 pub const LOOP_PLAN_ACCEL_MM_S2: f64 = 2000.0;
 /// Arc length kept between the speed ramps and the edges the daemon uses, mm.
 const LOOP_CRUISE_MARGIN_MM: f64 = 2.0;
-/// Turns at constant speed a fast loop is planned for: one and a half hold three
-/// overlapping turns' worth of edges (the daemon averages them).
-const CRUISE_TURNS: f64 = 1.5;
+/// Turns at constant speed a fast loop is planned for: two and a half hold five
+/// overlapping turns' worth of edges (the daemon averages them; against one and a half,
+/// the worst TCP of 14 seeds at 400–500 mm/s went from 0.053–0.058 mm to 0.046–0.052).
+const CRUISE_TURNS: f64 = 2.5;
 
 /// Whole turns for a loop of `radius` at `speed` whose first beam edge comes `free_arc`
 /// mm after the start: one turn when the speed ramps fit before the first edge and after
@@ -433,7 +434,7 @@ mod tests {
     #[test]
     fn fast_loops_turn_until_a_full_turn_runs_at_constant_speed() {
         let mut n = SequenceNominal::default();
-        for (speed, turns) in [(50.0, 1), (100.0, 1), (200.0, 2), (300.0, 3), (500.0, 3)] {
+        for (speed, turns) in [(50.0, 1), (100.0, 1), (200.0, 3), (300.0, 4), (500.0, 4)] {
             n.motion.loop_speed_mm_s = speed;
             let g = loop_geom(&n, n.rod.radius_mm).expect("geom");
             assert_eq!(g.turns, turns, "{speed} mm/s");
@@ -448,7 +449,7 @@ mod tests {
         assert!(seq
             .instrs
             .iter()
-            .all(|i| !matches!(i, Instr::Circle { turns, .. } if *turns != 3)));
+            .all(|i| !matches!(i, Instr::Circle { turns, .. } if *turns != 4)));
     }
 
     #[test]
