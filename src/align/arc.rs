@@ -472,7 +472,8 @@ impl ArcMotion {
                 s <= STANDING_MM || s >= full * radius - STANDING_MM
             };
             let per_dof = |r: &std::ops::Range<usize>, fit: (f64, f64, f64), params: usize| {
-                track_of(r).sse(fit.0, fit.1, fit.2).0 / r.len().saturating_sub(params).max(1) as f64
+                track_of(r).sse(fit.0, fit.1, fit.2).0
+                    / r.len().saturating_sub(params).max(1) as f64
             };
             let mut best = per_dof(&range, (a, v, phi_s), 4);
             let first = phis.get(range.start).copied().filter(|p| at_rest(*p));
@@ -667,7 +668,10 @@ mod tests {
                 let t = t_first + (t_last - t_first) * k as f64 / 299.0;
                 worst = worst.max((m.position_at(t) - truth(t / 1e3)).norm());
             }
-            assert!(worst < v * 0.29e-3, "{v} mm/s, {turns} turns: {worst:.4} mm");
+            assert!(
+                worst < v * 0.29e-3,
+                "{v} mm/s, {turns} turns: {worst:.4} mm"
+            );
         }
     }
 

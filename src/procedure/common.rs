@@ -549,7 +549,7 @@ fn loop_windows(
 }
 
 /// Records the loop in `ctx` (the turns' worth of its edges at constant speed,
-/// [`loop_windows`], and the pose stream around each). The edges are placed on the loop's motion fitted to
+/// see `loop_windows`, and the pose stream around each). The edges are placed on the loop's motion fitted to
 /// all its poses ([`Aligner::fit_loop`]: the 1 ms pose stamps average out), or, when
 /// that fit is refused, by interpolating between neighbouring poses.
 pub fn record_loop(ctx: &Ctx) -> Result<LoopRecord, ErrorReply> {
@@ -756,7 +756,9 @@ impl LoopRecord {
 fn combine_turns(mut fixes: Vec<LoopFix>) -> Result<LoopFix, ErrorReply> {
     let n = fixes.len();
     if n <= 1 {
-        return fixes.pop().ok_or_else(|| not_enough("loop: no turn solved"));
+        return fixes
+            .pop()
+            .ok_or_else(|| not_enough("loop: no turn solved"));
     }
     let crossing = fixes.iter().map(LoopFix::crossing).sum::<Vec3>() / n as f64;
     let mut out = fixes.swap_remove(n / 2);
@@ -1236,7 +1238,10 @@ mod tests {
         assert_eq!(middle.first().map(|e| e.seq), Some(edges[4].seq));
         // Without a fitted motion the middle turn alone is solved.
         assert_eq!(loop_windows(&sixteen, |_| false).unwrap(), (4, vec![0]));
-        assert_eq!(loop_windows(&sixteen, |_| true).unwrap(), (0, vec![0, 2, 4, 6, 8]));
+        assert_eq!(
+            loop_windows(&sixteen, |_| true).unwrap(),
+            (0, vec![0, 2, 4, 6, 8])
+        );
     }
 
     #[test]

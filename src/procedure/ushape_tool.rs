@@ -1,7 +1,10 @@
 //! `ushape-tool` (4.4.1): the U-tool's beam crossing in B and the rod calibrator's TCP.
 //!
-//! Each `END LOOP` solves the loop's eight edges for the flange position with the rod
-//! axis through the crossing (4.4.1.2); loops 1–2 (found, re-centred, opposite ways) and
+//! Each `END LOOP` solves the loop's edges for the flange position with the rod axis
+//! through the crossing (4.4.1.2): a loop at speed runs whole turns, and every turn's
+//! worth of eight edges inside its constant-speed stretch is solved and averaged
+//! ([`record_loop`]: in the speed ramps a timing error would move the crossing along the
+//! start line, the same way for opposite loops); loops 1–2 (found, re-centred, opposite ways) and
 //! 3 (lifted; with its twin 4 the other way, if loop 4 comes in loop 3's orientation)
 //! give the rod axis in E. Loops after those, in the next tip's tilted orientation, aim
 //! that tip: their mean (twins run opposite ways, so what is left of the edge stamps'

@@ -600,7 +600,11 @@ mod tests {
         let lines: Vec<&str> = w.text.lines().collect();
         assert_eq!(lines.len(), 4, "{}", w.text);
         assert_eq!(lines.iter().filter(|l| l.contains(", z1,")).count(), 3);
-        assert!(lines[3].contains("Offs(pC,10,0,0), vCc300, fine"), "{}", lines[3]);
+        assert!(
+            lines[3].contains("Offs(pC,10,0,0), vCc300, fine"),
+            "{}",
+            lines[3]
+        );
         assert_eq!(lines[0], lines[2]);
     }
 
