@@ -548,10 +548,11 @@ fn loop_windows(
     }
 }
 
-/// Records the loop in `ctx` (the turns' worth of its edges at constant speed,
-/// see `loop_windows`, and the pose stream around each). The edges are placed on the loop's motion fitted to
-/// all its poses ([`Aligner::fit_loop`]: the 1 ms pose stamps average out), or, when
-/// that fit is refused, by interpolating between neighbouring poses.
+/// Records the loop in `ctx`: the turns' worth of its edges at constant speed (every
+/// turn of 8 edges inside the fitted motion's cruise, else the middle turn) and the
+/// pose stream around each. The edges are placed on the loop's motion fitted to all its
+/// poses ([`Aligner::fit_loop`]: the 1 ms pose stamps average out), or, when that fit
+/// is refused, by interpolating between neighbouring poses.
 pub fn record_loop(ctx: &Ctx) -> Result<LoopRecord, ErrorReply> {
     if ctx.edges_lost {
         return Err(sensor("lost edge events in the loop; redo it"));
