@@ -11,6 +11,7 @@ use super::{
 };
 use crate::geometry::{Rot, Vec3};
 
+#[derive(Debug, Clone, Copy)]
 struct LoopGeom {
     normal: Vec3,
     start: Vec3,
