@@ -2,9 +2,10 @@
 //! the edge pipeline, the virtual controller running the sequences), on fixed seeds.
 //!
 //! The limits are the issue's: ushape-tool within 0.05 mm of the true rod TCP in 60 s,
-//! ushape-object within 0.05 mm and 0.1° in 30 s. ushape-tool meets its limit at 50 mm/s;
-//! the tests at the loops' full speed are ignored until the chain meets them there
-//! (figures in their reasons); the runs themselves are checked.
+//! ushape-object within 0.05 mm and 0.1° in 30 s. ushape-tool meets its limit at 50 mm/s
+//! and at the loops' full speed (300–500 mm/s), ushape-object at 400 mm/s; tests a chain
+//! does not meet yet are ignored (figures in their reasons); the runs themselves are
+//! checked.
 
 use cellcal::cli::simulate::{simulate, SimulateArgs};
 use cellcal::sim::cell::ProcedureReport;
@@ -62,7 +63,9 @@ fn ushape_tool_meets_the_precision_limit_at_50_mm_s() {
 }
 
 #[test]
-#[ignore = "TCP 0.027-0.068 mm at 300 mm/s, 0.036-0.088 at 500 (seeds 1-3, 11-13; 14 seeds: mean 0.054/0.056, max 0.099/0.091), 0.058-0.119 at 400 (the loop's profile barely cruises there); with twin loops each way for the lift and each aim the delay cancels, but the opposite pairs' mean still misses the crossing by 0.01-0.06 mm at 500 mm/s (not a delay, cause not found), and the beam inclinations fitted from those aims move the TCP by ~0.03 mm; limit 0.05 mm"]
+// Measured 0.020-0.038 mm at 300 mm/s and 0.022-0.037 at 500 (seeds 1-3, 11-13), 31-36 s
+// (14 seeds: mean 0.025/0.026, max 0.046/0.052): the loops run whole turns and are solved
+// on the turns at constant speed.
 fn ushape_tool_meets_the_precision_limit_at_full_speed() {
     for seed in [11, 12, 13] {
         for speed in [300.0, 500.0] {
@@ -97,15 +100,20 @@ fn ushape_object_runs_after_its_prerequisite_within_its_time() {
 }
 
 #[test]
-#[ignore = "tip 0.048-0.119 mm, axis 0.010-0.089 deg at 400 mm/s (seeds 1-6, 11-13; seed 11 0.119 mm/0.069 deg, 12 0.071/0.016): the tip error is the ushape-tool record's crossing (0.04-0.11 mm off at 400 mm/s); with the true crossing the object's own chain gives 0.010-0.049 mm, 0.010-0.089 deg (seeds 1-6, 11, 12); limit 0.05 mm, 0.1 deg"]
+// Measured 0.026-0.039 mm, 0.002-0.006 deg at 400 mm/s (seeds 1-6, 11-13; 26.5 s robot
+// time): the ushape-tool crossing's 0.01-0.04 mm and the object's loops near the tip.
 fn ushape_object_meets_its_limits() {
     for seed in [11, 12] {
         let reports = run("ushape-object", seed, Some(400.0));
         assert_eq!(reports.len(), 2, "prerequisite first");
         let r = &reports[1];
         assert!(r.ok, "seed {seed}: {}", r.reply);
-        assert!(r.position_error_mm.expect("scored") <= 0.05);
-        assert!(r.angle_error_deg.expect("axis scored") <= 0.1);
-        assert!(r.duration_s <= 30.0);
+        let (tip, axis) = (
+            r.position_error_mm.expect("scored"),
+            r.angle_error_deg.expect("axis scored"),
+        );
+        assert!(tip <= 0.05, "seed {seed}: tip {tip} mm");
+        assert!(axis <= 0.1, "seed {seed}: axis {axis} deg");
+        assert!(r.duration_s <= 30.0, "seed {seed}: {} s", r.duration_s);
     }
 }

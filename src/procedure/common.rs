@@ -427,6 +427,9 @@ struct RecordedEdge {
 #[derive(Debug, Clone, PartialEq)]
 pub struct LoopRecord {
     edges: Vec<RecordedEdge>,
+    /// Where each turn's worth of edges solved starts in `edges` (one turn of 8 edges
+    /// each; several when the constant-speed stretch holds more than a turn).
+    windows: Vec<usize>,
     hysteresis_mm: f64,
     timing: Result<ArcMotion, String>,
 }
@@ -501,19 +504,58 @@ fn place_edge(
     (flange, loop_velocity(track, timing, at))
 }
 
-/// Records the loop in `ctx` (its eight edges and the pose stream around each). The
-/// edges are placed on the loop's motion fitted to all its poses ([`Aligner::fit_loop`]:
-/// the 1 ms pose stamps average out), or, when that fit is refused, by interpolating
-/// between neighbouring poses.
+/// Beam edges in one turn of a loop: each beam blocks and clears twice.
+pub const EDGES_PER_TURN: usize = 8;
+
+/// The middle turn's worth of a loop's edges (all of them for one turn): a loop of
+/// several turns runs its middle at constant speed, where a timing error of the edges
+/// only turns the pattern about the centre; the speed ramps at either end would move
+/// the crossing (the same way for opposite loops). Starts on a block, as a turn does.
+pub fn middle_turn(edges: &[EdgeEvent]) -> Result<&[EdgeEvent], ErrorReply> {
+    let n = edges.len();
+    if n == 0 || n % EDGES_PER_TURN != 0 {
+        return Err(not_enough(format!(
+            "{n} beam edges in the loop, {EDGES_PER_TURN} per turn expected; redo it"
+        )));
+    }
+    let first = (n - EDGES_PER_TURN) / 2;
+    edges
+        .get(first..first + EDGES_PER_TURN)
+        .ok_or_else(|| not_enough("loop: no middle turn"))
+}
+
+/// Which edges of a loop are solved, `(first, windows)`: each window is a turn's worth
+/// (8) of edges starting on a block at `first + w`. With a fitted motion, every such
+/// turn inside the constant-speed stretch (the speed ramps would move the crossing);
+/// without one, or when no turn fits in it, the middle turn ([`middle_turn`]).
+fn loop_windows(
+    edges: &[EdgeEvent],
+    cruising: impl Fn(&EdgeEvent) -> bool,
+) -> Result<(usize, Vec<usize>), ErrorReply> {
+    let middle = middle_turn(edges)?;
+    let mid = (edges.len() - middle.len()) / 2;
+    let starts: Vec<usize> = (0..=edges.len() - EDGES_PER_TURN)
+        .step_by(2)
+        .filter(|&s| {
+            edges
+                .get(s..s + EDGES_PER_TURN)
+                .is_some_and(|w| w.iter().all(&cruising))
+        })
+        .collect();
+    match starts.first() {
+        Some(&first) => Ok((first, starts.iter().map(|s| s - first).collect())),
+        None => Ok((mid, vec![0])),
+    }
+}
+
+/// Records the loop in `ctx`: the turns' worth of its edges at constant speed (every
+/// turn of 8 edges inside the fitted motion's cruise, else the middle turn) and the
+/// pose stream around each. The edges are placed on the loop's motion fitted to all its
+/// poses ([`Aligner::fit_loop`]: the 1 ms pose stamps average out), or, when that fit
+/// is refused, by interpolating between neighbouring poses.
 pub fn record_loop(ctx: &Ctx) -> Result<LoopRecord, ErrorReply> {
     if ctx.edges_lost {
         return Err(sensor("lost edge events in the loop; redo it"));
-    }
-    if ctx.edges.len() != 8 {
-        return Err(not_enough(format!(
-            "{} beam edges in the loop, 8 expected; redo it",
-            ctx.edges.len()
-        )));
     }
     let latency = from_ms(ctx.config.edge_extra_latency_ms);
     let timing = ctx.track.fit_loop(ctx.since, ctx.now);
@@ -528,8 +570,27 @@ pub fn record_loop(ctx: &Ctx) -> Result<LoopRecord, ErrorReply> {
         Err(e) => tracing::info!(reason = %e, "loop: timing not fitted; interpolating the poses"),
     }
     let fitted = timing.as_ref().ok();
-    let mut edges = Vec::with_capacity(ctx.edges.len());
-    for e in ctx.edges {
+    let cruising = |e: &EdgeEvent| {
+        fitted.is_some_and(|m| {
+            let (start, stop) = m.cruise_ms();
+            ctx.track
+                .stamp_to_ctrl(e.stamp - latency)
+                .is_ok_and(|c| c >= start && c <= stop)
+        })
+    };
+    let (first, windows) = loop_windows(ctx.edges, cruising)?;
+    let last = first + windows.last().copied().unwrap_or(0) + EDGES_PER_TURN;
+    let used = ctx.edges.get(first..last).unwrap_or_default();
+    if ctx.edges.len() > EDGES_PER_TURN {
+        tracing::debug!(
+            edges = ctx.edges.len(),
+            first,
+            turns_solved = windows.len(),
+            "loop: the turns' worth of edges at constant speed"
+        );
+    }
+    let mut edges = Vec::with_capacity(used.len());
+    for e in used {
         let beam = match e.beam {
             1 => 0,
             2 => 1,
@@ -550,6 +611,7 @@ pub fn record_loop(ctx: &Ctx) -> Result<LoopRecord, ErrorReply> {
     }
     Ok(LoopRecord {
         edges,
+        windows,
         hysteresis_mm: ctx.config.hysteresis_mm,
         timing: timing.map_err(|e| e.to_string()),
     })
@@ -604,7 +666,20 @@ impl LoopRecord {
     /// carry ±0.05 mm of timing noise at 300 mm/s. The delay that is removed comes from
     /// two loops run in opposite directions ([`delay_from_opposite_loops`]).
     pub fn solve(&self, delay: Nanos) -> Result<LoopFix, ErrorReply> {
-        let sightings = self.sightings(delay)?;
+        let fixes = self
+            .windows
+            .iter()
+            .map(|&w| {
+                let window = self.edges.get(w..w + EDGES_PER_TURN).unwrap_or_default();
+                self.solve_turn(window, delay)
+            })
+            .collect::<Result<Vec<_>, _>>()?;
+        combine_turns(fixes)
+    }
+
+    /// [`solve`](Self::solve) for one turn's worth of edges.
+    fn solve_turn(&self, window: &[RecordedEdge], delay: Nanos) -> Result<LoopFix, ErrorReply> {
+        let sightings = Self::sightings(window, delay)?;
         let raw = ushape::solve_loop(&sightings.edges).map_err(loop_error)?;
         let residual_delay = loop_delay(&sightings, &raw.beam_dirs);
         match &residual_delay {
@@ -657,13 +732,13 @@ impl LoopRecord {
     }
 
     /// The loop's edges placed on the pose stream under `delay`.
-    fn sightings(&self, delay: Nanos) -> Result<Sightings, ErrorReply> {
+    fn sightings(window: &[RecordedEdge], delay: Nanos) -> Result<Sightings, ErrorReply> {
         let mut out = Sightings {
-            edges: Vec::with_capacity(self.edges.len()),
-            rots: Vec::with_capacity(self.edges.len()),
-            velocities: Vec::with_capacity(self.edges.len()),
+            edges: Vec::with_capacity(window.len()),
+            rots: Vec::with_capacity(window.len()),
+            velocities: Vec::with_capacity(window.len()),
         };
-        for e in &self.edges {
+        for e in window {
             out.edges.push(LoopEdge {
                 beam: e.beam,
                 blocked: e.blocked,
@@ -674,6 +749,34 @@ impl LoopRecord {
         }
         Ok(out)
     }
+}
+
+/// One loop's result from the turns it was solved over: the middle turn's, with the
+/// crossing the mean of every turn's and each beam's direction their mean (signs
+/// aligned to the middle turn's), so that the turns' independent noise averages down.
+fn combine_turns(mut fixes: Vec<LoopFix>) -> Result<LoopFix, ErrorReply> {
+    let n = fixes.len();
+    if n <= 1 {
+        return fixes
+            .pop()
+            .ok_or_else(|| not_enough("loop: no turn solved"));
+    }
+    let crossing = fixes.iter().map(LoopFix::crossing).sum::<Vec3>() / n as f64;
+    let mut out = fixes.swap_remove(n / 2);
+    let base = out.result.beam_dirs;
+    let mut sums = base;
+    for f in &fixes {
+        for (sum, (d, b)) in sums.iter_mut().zip(f.result.beam_dirs.iter().zip(base)) {
+            *sum += if d.dot(&b) < 0.0 { -d } else { *d };
+        }
+    }
+    for (out_dir, sum) in out.result.beam_dirs.iter_mut().zip(sums) {
+        *out_dir = finite_or(&sum.normalize(), "loop: the turns' mean beam direction")?;
+    }
+    out.result.crossing_flange = crossing;
+    let [d1, d2] = out.result.beam_dirs;
+    out.plane_normal = finite_or(&d1.cross(&d2).normalize(), "beam-plane normal")?;
+    Ok(out)
 }
 
 /// The residual delay two loops run in opposite directions about the same crossing, in
@@ -1009,10 +1112,20 @@ mod tests {
 
     /// [`loop_window`] counter-clockwise (`turn` 1) or clockwise (`turn` −1).
     fn loop_window_turning(delay_s: f64, turn: f64) -> (Aligner, Vec<EdgeEvent>, Vec3) {
+        loop_window_of(delay_s, turn, 1.0, 300.0)
+    }
+
+    /// [`loop_window_turning`] of `turns` whole turns at `v` mm/s.
+    fn loop_window_of(
+        delay_s: f64,
+        turn: f64,
+        turns: f64,
+        v: f64,
+    ) -> (Aligner, Vec<EdgeEvent>, Vec3) {
         let centre = Vec3::new(600.0, 0.0, 400.0);
         let cross = centre + Vec3::new(0.3, -0.2, 0.0);
-        let (v, acc, radius, rod, hyst) = (300.0, 2000.0, 15.0, 4.0, 0.05);
-        let length = std::f64::consts::TAU * radius;
+        let (acc, radius, rod, hyst) = (2000.0, 15.0, 4.0, 0.05);
+        let length = std::f64::consts::TAU * radius * turns;
         let start = 0.5;
         let (travel, end) = crate::align::testing::trapezoid(v, acc, length, start);
         let at = |t: f64| {
@@ -1087,6 +1200,49 @@ mod tests {
             config: &config,
         };
         record_loop(&ctx).unwrap()
+    }
+
+    #[test]
+    fn a_loop_of_several_turns_is_solved_on_its_turns_at_constant_speed() {
+        let miss = |delay_s: f64, turns: f64| {
+            let (track, edges, cross) = loop_window_of(delay_s, 1.0, turns, 500.0);
+            assert_eq!(edges.len(), 8 * turns as usize);
+            let rec = record_edges(&track, &edges);
+            let fix = rec.solve(0).unwrap();
+            (rec.windows.len(), (fix.crossing() - cross).norm())
+        };
+        // 500 mm/s: the ramps take 62.5 mm each, 0.66 of a turn; three turns leave
+        // 1.67 turns at constant speed, three turns' worth of edges.
+        let (windows, exact) = miss(0.0, 3.0);
+        assert_eq!(windows, 3);
+        assert!(exact < 0.002, "{exact}");
+        // An unremoved 1 ms delay of the stamps: at constant speed it turns the edge
+        // pattern about the loop's centre (0.36 mm from the crossing: 0.012 mm); in the
+        // ramps of a single turn it moves the crossing far more.
+        let (_, late) = miss(1e-3, 3.0);
+        let (one, late_one) = miss(1e-3, 1.0);
+        assert_eq!(one, 1);
+        assert!(late < 0.015, "{late}");
+        assert!(late_one > 3.0 * late, "{late_one} vs {late}");
+    }
+
+    #[test]
+    fn a_loop_is_refused_unless_its_edges_are_whole_turns() {
+        let (_, edges, _) = loop_window(0.0);
+        assert!(middle_turn(&edges).is_ok());
+        assert!(middle_turn(&edges[..7]).is_err());
+        assert!(middle_turn(&[]).is_err());
+        let twelve: Vec<EdgeEvent> = edges.iter().chain(&edges[..4]).copied().collect();
+        assert!(middle_turn(&twelve).is_err());
+        let sixteen: Vec<EdgeEvent> = edges.iter().chain(&edges).copied().collect();
+        let middle = middle_turn(&sixteen).unwrap();
+        assert_eq!(middle.first().map(|e| e.seq), Some(edges[4].seq));
+        // Without a fitted motion the middle turn alone is solved.
+        assert_eq!(loop_windows(&sixteen, |_| false).unwrap(), (4, vec![0]));
+        assert_eq!(
+            loop_windows(&sixteen, |_| true).unwrap(),
+            (0, vec![0, 2, 4, 6, 8])
+        );
     }
 
     #[test]
