@@ -84,13 +84,6 @@ impl Run {
         ok_pos(&self.lp_from(k + 1, centre, rot, start, -Vec3::z()))
     }
 
-    /// A group: twins `k`, `k + 1` from +x, then `k + 2`, `k + 3` from −x; the last
-    /// reply (the group's mean).
-    fn group(&mut self, k: usize, centre: Vec3, rot: Rot) -> Vec3 {
-        self.twins(k, centre, rot, Vec3::x());
-        self.twins(k + 2, centre, rot, -Vec3::x())
-    }
-
     /// A tip step along one straight line: from `from` to `to`.
     fn tip(&mut self, from: Pose, to: Pose) -> String {
         run_move(
@@ -138,20 +131,21 @@ fn ok_pos(reply: &str) -> Vec3 {
     pos(reply.trim_start_matches("OK "))
 }
 
-/// Loops 1-14 and the tip as the sequence runs them; `flange_at_loop1` puts the part to
+/// Loops 1-10 and the tip as the sequence runs them; `flange_at_loop1` puts the part to
 /// measure `FAR` past the beams.
 fn run_procedure(run: &mut Run, start_line: &str, mount: &str, flange_at_loop1: Vec3) {
     run.sim.cell.ok(start_line);
     run.sim.cell.ok(&format!("NOM MOUNT {mount}"));
     let f1 = ok_pos(&run.lp(1, flange_at_loop1, down()));
-    let far = run.group(2, f1, down());
-    let f6 = ok_pos(&run.lp(6, far + Vec3::z() * LIFT, down()));
-    let near = run.group(7, f6, down());
+    let far = run.twins(2, f1, down(), Vec3::x());
+    let f4 = ok_pos(&run.lp(4, far + Vec3::z() * LIFT, down()));
+    let near = run.twins(5, f4, down(), Vec3::x());
     assert!(((near - far).norm() - LIFT).abs() < 2.0, "{far} {near}");
     let axis_rot = orient(&run.sim.cell.ok("GET axis_rot"));
     let axis_pos = pos(&run.sim.cell.ok("GET axis_pos"));
     assert!((axis_pos - near).norm() < 5.0, "{axis_pos} vs {near}");
-    let at = run.group(11, axis_pos, axis_rot);
+    run.twins(7, axis_pos, axis_rot, Vec3::x());
+    let at = run.twins(9, axis_pos, axis_rot, -Vec3::x());
     let (top, bottom) = tip_poses(at, axis_rot);
     ok_pos(&run.tip_down_up(top, bottom));
     let r = run.sim.cell.send("FINISH");
@@ -260,26 +254,26 @@ fn order_count_and_refusals() {
     assert!(c.send("END LOOP").starts_with("ERR 432"));
     let f = ok_pos(&run.lp(1, f1, down()));
     assert!(run.sim.cell.send("NOM MOUNT fixed").starts_with("ERR 409"));
-    let far = run.group(2, f, down());
-    // Loop 6 at the same height: the axis is unobservable, refused, loop 6 again.
-    let r = run.lp(6, far, down());
+    let far = run.twins(2, f, down(), Vec3::x());
+    // Loop 4 at the same height: the axis is unobservable, refused, loop 4 again.
+    let r = run.lp(4, far, down());
     assert!(r.starts_with("ERR 422"), "{r}");
     // In another orientation: refused.
     let tilted = rot_from_euler_zyx_deg(0.0, 0.0, 2.0) * down();
-    let r = run.lp(6, far + Vec3::z() * LIFT, tilted);
+    let r = run.lp(4, far + Vec3::z() * LIFT, tilted);
     assert!(r.starts_with("ERR 422"), "{r}");
-    let f6 = ok_pos(&run.lp(6, far + Vec3::z() * LIFT, down()));
+    let f4 = ok_pos(&run.lp(4, far + Vec3::z() * LIFT, down()));
     assert!(run.sim.cell.send("GET axis_rot").starts_with("ERR 409"));
-    run.group(7, f6, down());
+    run.twins(5, f4, down(), Vec3::x());
     let axis_rot = orient(&run.sim.cell.ok("GET axis_rot"));
     let axis_pos = pos(&run.sim.cell.ok("GET axis_pos"));
-    // Loop 11 in the wrong orientation is refused.
+    // Loop 7 in the wrong orientation is refused.
     let wrong = rot_from_euler_zyx_deg(0.0, 0.0, 2.0) * axis_rot;
-    assert!(run.lp(11, axis_pos, wrong).starts_with("ERR 422"));
-    run.twins(11, axis_pos, axis_rot, Vec3::x());
+    assert!(run.lp(7, axis_pos, wrong).starts_with("ERR 422"));
+    run.twins(7, axis_pos, axis_rot, Vec3::x());
     assert!(run.sim.cell.send("BEGIN TIP 1").starts_with("ERR 409"));
-    let at = run.twins(13, axis_pos, axis_rot, -Vec3::x());
-    assert!(run.sim.cell.send("BEGIN LOOP 15").starts_with("ERR 409"));
+    let at = run.twins(9, axis_pos, axis_rot, -Vec3::x());
+    assert!(run.sim.cell.send("BEGIN LOOP 11").starts_with("ERR 409"));
     // A tip that ends in the beams: 432, then the real one.
     let (top, bottom) = tip_poses(at, axis_rot);
     assert!(run.tip(top, bottom).starts_with("ERR 432"));

@@ -100,8 +100,9 @@ fn ushape_object_runs_after_its_prerequisite_within_its_time() {
 }
 
 #[test]
-// Measured 0.026-0.039 mm, 0.002-0.006 deg at 400 mm/s (seeds 1-6, 11-13; 26.5 s robot
-// time): the ushape-tool crossing's 0.01-0.04 mm and the object's loops near the tip.
+// Measured 0.011-0.039 mm, 0.001-0.014 deg at 400 mm/s (seeds 1-6, 11-13; 19.3 s robot
+// time): nearly all of it the ushape-tool crossing's 0.01-0.04 mm (on the true crossing
+// the object's own chain leaves 0.001-0.009 mm).
 fn ushape_object_meets_its_limits() {
     for seed in [11, 12] {
         let reports = run("ushape-object", seed, Some(400.0));

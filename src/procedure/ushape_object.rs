@@ -2,22 +2,19 @@
 //! drill bit) with the calibrated U-tool.
 //!
 //! `NOM MOUNT flange` (default): the object is on the flange, the U-tool stands in the
-//! cell with its beam crossing `X` (B) from the stored `ushape-tool` record. Fourteen
-//! loops, then one tip. Every group of loops is two twin pairs about one centre: each
-//! pair runs both ways round (a residual delay of the edge stamps moves them opposite
-//! ways), the second pair starts on the opposite side of the centre (what a loop at
-//! speed gets wrong along its start direction, the same both ways round, comes out
-//! opposite there). A group's mean has neither.
-//! - Loop 1 finds the crossing far from the tip; loops 2–5 (a group centred on its
-//!   reply) give `c_far`, the flange position with that axis point through `X`. Loops 2
-//!   and 3 also measure the residual delay ([`delay_from_opposite_loops`], applied to
-//!   every loop and the tip).
-//! - Loop 6, lifted along the beams' normal (the axis point at `X` moves toward the
-//!   tip), finds the crossing there; loops 7–10 (a group centred on its reply) give
-//!   `c_near`. Loops 1–10 run in one orientation `R` and the two groups run alike, so
-//!   what the loops get wrong is the same at both heights and leaves `c_far − c_near`
-//!   alone. The axis in E is `Rᵀ (c_far − c_near)/|…|` (toward the tip); its error is
-//!   the loops' scatter over the lift, so the sequence lifts far (50 mm).
+//! cell with its beam crossing `X` (B) from the stored `ushape-tool` record. Ten loops,
+//! then one tip:
+//! - Loop 1 finds the crossing far from the tip; loops 2 and 3 (twins, opposite ways,
+//!   centred on loop 1's reply) measure the residual delay of the edge stamps
+//!   ([`delay_from_opposite_loops`], applied to every later loop and the tip) and their
+//!   mean is the flange position `c_far` with that axis point through `X`.
+//! - Loop 4, lifted along the beams' normal (the axis point at `X` moves toward the
+//!   tip), finds the crossing there; loops 5 and 6 (twins centred on loop 4's reply)
+//!   give `c_near`. All six run in one orientation `R`: the twins at both heights circle
+//!   the crossing the same way, so what a loop at speed gets wrong about where it
+//!   crossed the beams is the same at both heights and leaves `c_far − c_near` alone.
+//!   The axis in E is `Rᵀ (c_far − c_near)/|…|` (toward the tip); its error is the
+//!   loops' scatter over the lift, so the sequence lifts far.
 //! - `GET axis_rot`: the orientation nearest `R` that puts that axis along the beams'
 //!   normal, tip down. The normal is the U-tool record's 3D beam directions' (from its
 //!   tilted aim loops) when it has them: with the axis perpendicular to both beams the
@@ -25,25 +22,27 @@
 //!   radius (a beam inclined `ε` to the end face meets it `r·tan ε` higher). Without
 //!   them the loops' plane normal is used and the diagnostics say so.
 //!   `GET axis_pos`: the flange position in `axis_rot` with the near axis point at `X`.
-//! - Loops 11–14 (a group around `axis_pos`, in `axis_rot`) put the axis through `X`
-//!   near the tip again; the mean of their axis point and loops 7–10's is the point the
-//!   tip is placed on, and the distance of theirs from the axis line of loops 1–10 is
-//!   the residual.
+//! - Loops 7–10 (two twin pairs around `axis_pos`, in `axis_rot`, the second pair started
+//!   on the opposite side of the centre) put the axis through `X` close to the tip: what
+//!   a loop at speed gets wrong along its start direction is the same both ways round
+//!   and comes out opposite from the other side, so their mean has neither that nor the
+//!   delay's remainder. It gives the axis point the tip is placed on, and its distance
+//!   from the axis line of loops 1–6 is the residual.
 //! - `TIP 1`: from above, down along the axis through the beams and up again. For each
 //!   beam the flange positions when it blocked (down) and cleared (up) are averaged (the
 //!   edges' timing error and the hysteresis cancel), the crossing is placed in E at each
 //!   (equation 13, `p_T = R_Eᵀ (X − p_E)`, [`ushape::tip_eq13`]) and the two beams'
 //!   points are averaged (they pass half their offset either side of the crossing). The
-//!   foot of that point on the axis line through the near axis point is the tip; more
-//!   than [`MAX_TIP_LATERAL_MM`] off the line is refused. A tip step with no descent
-//!   falls back to each beam's clear less half the hysteresis along the motion.
+//!   foot of that point on the axis line through loops 7–10's point is the tip; more than
+//!   [`MAX_TIP_LATERAL_MM`] off the line is refused. A tip step with no descent falls
+//!   back to each beam's clear less half the hysteresis along the motion.
 //!
 //! `NOM MOUNT fixed` (the mirror case): the U-tool is on the flange with its crossing `X_E`
 //! (E, the record's `tframe_trans`), the object stands in the cell. The same steps give
 //! the axis in B (`c_near − c_far`, toward the tip), an orientation that puts the loops'
 //! plane normal along it, and the tip in B from the crossing `c + R X_E` at the edges.
 //!
-//! Checks: loops 2–10 in loop 1's orientation, loops 11–14 in `axis_rot`, the lift of loop 6
+//! Checks: loops 2–6 in loop 1's orientation, loops 7–10 in `axis_rot`, the lift of loop 4
 //! at least [`MIN_LIFT_MM`], the tip's last clear moving along the lift direction.
 //!
 //! Pure state machine: the data arrive in each call's [`Ctx`]; no I/O, no clock.
@@ -64,10 +63,10 @@ use crate::time::Nanos;
 use serde_json::{json, Value};
 use std::collections::BTreeMap;
 
-/// Loops of the method: a find and two twin pairs, the same lifted, two twin pairs in
+/// Loops of the method: find and twins, find and twins lifted, two twin pairs in
 /// `axis_rot`.
-pub const LOOPS: usize = 14;
-/// Smallest lift between the far and the lifted loops, mm (the sequence lifts 50).
+pub const LOOPS: usize = 10;
+/// Smallest lift between the first and the lifted loops, mm (the sequence lifts 50).
 pub const MIN_LIFT_MM: f64 = 5.0;
 /// Loops that must share an orientation must do so within this, degrees.
 pub const SAME_ORIENTATION_DEG: f64 = 0.05;
@@ -78,30 +77,25 @@ pub const MAX_TIP_LATERAL_MM: f64 = 1.0;
 /// The record's two beam directions must be at least this far from parallel (sine).
 const MIN_BEAM_SINE: f64 = 0.1;
 
-/// Loops by number: each group is two twin pairs, the second started on the opposite
-/// side of the centre. Far from the tip (after the find, loop 1):
-const FAR: std::ops::RangeInclusive<usize> = 2..=5;
-/// The lifted find.
-const LIFTED_FIND: usize = 6;
-/// Lifted, near the tip.
-const NEAR: std::ops::RangeInclusive<usize> = 7..=10;
-/// In `axis_rot`, near the tip.
-const ON_AXIS: std::ops::RangeInclusive<usize> = 11..=14;
-/// The loops after which a twin pair is complete (its reply is the pair's mean; a
-/// group's last loop replies with the group's mean).
-const PAIR_ENDS: [usize; 3] = [3, 8, 12];
+/// The loops after which a twin pair is complete (2–3, 5–6, 7–8), by loop number (the
+/// reply to loop 10 is the mean of 7–10).
+const PAIR_ENDS: [usize; 3] = [3, 6, 8];
+/// The loops in `axis_rot` (two twin pairs, started on opposite sides of the centre).
+const ON_AXIS: std::ops::RangeInclusive<usize> = 7..=10;
+/// Loop 4: the lifted find.
+const LIFTED_FIND: usize = 4;
 
 /// What each loop does, by number (1-based).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 enum Role {
-    /// Loops 1–10: in loop 1's orientation.
+    /// Loops 1–6: in loop 1's orientation.
     Axis,
-    /// Loops 11–14: in `axis_rot`.
+    /// Loops 7–10: in `axis_rot`.
     OnAxis,
 }
 
 fn role(n: usize) -> Role {
-    if n <= *NEAR.end() {
+    if n <= 6 {
         Role::Axis
     } else {
         Role::OnAxis
@@ -126,7 +120,8 @@ struct Axis {
     up_b: Vec3,
     /// The orientation that puts the axis along `up_b` (opposite it for mount flange).
     rot: Rot,
-    /// The near axis point (mean of loops 7–10, lifted): E for flange, B for fixed.
+    /// The near axis point (mean of loops 5 and 6, the lifted twins): E for flange, B
+    /// for fixed.
     point: Vec3,
 }
 
@@ -159,7 +154,7 @@ pub struct UshapeObjectRun {
     /// Why no delay is applied, once loop 3 is done.
     delay_unused: Option<String>,
     axis: Option<Axis>,
-    /// Loops 11–14's axis point against the axis of loops 1–10, mm.
+    /// Loops 7–10's axis point against the axis of loops 1–6, mm.
     axis_residual_mm: Option<f64>,
     tip: Option<Tip>,
 }
@@ -243,9 +238,8 @@ impl UshapeObjectRun {
             self.loops.pop();
             return Err(e);
         }
-        let group = [FAR, NEAR, ON_AXIS].into_iter().find(|g| *g.end() == n);
-        let at = if let Some(g) = group {
-            self.mean_crossing(g)?
+        let at = if n == *ON_AXIS.end() {
+            self.mean_crossing(ON_AXIS)?
         } else if PAIR_ENDS.contains(&n) {
             self.pair_mean(n)?
         } else {
@@ -254,25 +248,25 @@ impl UshapeObjectRun {
         Ok(format_pos(&at))
     }
 
-    /// What loop `n` completes: the delay (3), the lift (6), the axis (10), the residual
-    /// (14).
+    /// What loop `n` completes: the delay (3), the lift (4), the axis (6), the residual
+    /// (10).
     fn after_loop(&mut self, n: usize, ctx: &Ctx) -> Result<(), ErrorReply> {
         match n {
             3 => self.measure_delay(ctx),
             LIFTED_FIND => {
-                let lift = (self.loop_crossing(LIFTED_FIND)? - self.mean_crossing(FAR)?).norm();
+                let lift = (self.loop_crossing(LIFTED_FIND)? - self.pair_mean(3)?).norm();
                 if lift.is_nan() || lift < MIN_LIFT_MM {
                     return Err(refused(format!(
-                        "loop 6 is only {lift:.2} mm from loops 2-5: the axis is unobservable; lift 50 mm"
+                        "loop 4 is only {lift:.2} mm from loops 2-3: the axis is unobservable; lift 50 mm"
                     )));
                 }
                 Ok(())
             }
-            10 => {
+            6 => {
                 self.axis = Some(self.axis_from_pairs()?);
                 Ok(())
             }
-            14 => {
+            10 => {
                 let residual = self.axis_residual()?;
                 tracing::info!(
                     step = "loop",
@@ -287,13 +281,13 @@ impl UshapeObjectRun {
         }
     }
 
-    /// Loops 2–10 must share loop 1's orientation, loops 11–14 be in `axis_rot`.
+    /// Loops 2–6 must share loop 1's orientation, loops 7–10 be in `axis_rot`.
     fn check_orientation(&self, n: usize, fix: &LoopFix) -> Result<(), ErrorReply> {
         let (want, what) = match (role(n), self.loops.first(), self.axis) {
             (_, None, _) => return Ok(()),
             (Role::Axis, Some(first), _) => (first.fix.rot, "loop 1's orientation"),
             (Role::OnAxis, _, Some(axis)) => (axis.rot, "axis_rot"),
-            (Role::OnAxis, _, None) => return Err(not_enough("the axis (loops 1-10) first")),
+            (Role::OnAxis, _, None) => return Err(not_enough("the axis (loops 1-6) first")),
         };
         let off = angle_between_deg(&want, &fix.rot);
         if off > SAME_ORIENTATION_DEG {
@@ -379,12 +373,12 @@ impl UshapeObjectRun {
         let Some(first) = self.loops.first() else {
             return Err(not_enough("loop 1 first"));
         };
-        let (far, near) = (self.mean_crossing(FAR)?, self.mean_crossing(NEAR)?);
+        let (far, near) = (self.pair_mean(3)?, self.pair_mean(6)?);
         let lift = near - far;
         let lift_mm = lift.norm();
         if lift_mm.is_nan() || lift_mm < MIN_LIFT_MM {
             return Err(refused(format!(
-                "loops 7-10 are only {lift_mm:.2} mm from loops 2-5: the axis is unobservable; lift 50 mm"
+                "loops 5-6 are only {lift_mm:.2} mm from loops 2-3: the axis is unobservable; lift 50 mm"
             )));
         }
         let r = first.fix.rot;
@@ -442,30 +436,20 @@ impl UshapeObjectRun {
         }
     }
 
-    /// Loops 11–14's axis point (their mean flange position in `axis_rot`).
-    fn on_axis_point(&self) -> Result<Vec3, ErrorReply> {
+    /// Loops 7–10's axis point (their mean flange position in `axis_rot`).
+    fn near_tip_point(&self) -> Result<Vec3, ErrorReply> {
         let Some(axis) = self.axis else {
-            return Err(not_enough("the axis (loops 1-10) first"));
+            return Err(not_enough("the axis (loops 1-6) first"));
         };
         Ok(self.axis_point(&self.mean_crossing(ON_AXIS)?, &axis.rot))
     }
 
-    /// The axis point near the tip: the mean of loops 7–10's (in loop 1's orientation)
-    /// and loops 11–14's (in `axis_rot`), each group two twin pairs from opposite sides.
-    fn near_tip_point(&self) -> Result<Vec3, ErrorReply> {
-        let Some(axis) = self.axis else {
-            return Err(not_enough("the axis (loops 1-10) first"));
-        };
-        Ok((axis.point + self.on_axis_point()?) / 2.0)
-    }
-
-    /// Loops 11–14's axis point against the axis line of loops 1–10, mm.
     fn axis_residual(&self) -> Result<f64, ErrorReply> {
         let Some(axis) = self.axis else {
-            return Err(not_enough("the axis (loops 1-10) first"));
+            return Err(not_enough("the axis (loops 1-6) first"));
         };
         Ok(distance_to_line(
-            &self.on_axis_point()?,
+            &self.near_tip_point()?,
             &axis.point,
             &axis.dir,
         ))
@@ -481,7 +465,7 @@ impl UshapeObjectRun {
 
     fn end_tip(&mut self, ctx: &Ctx) -> Result<String, ErrorReply> {
         let Some(axis) = self.axis.filter(|_| self.loops.len() == LOOPS) else {
-            return Err(out_of_order("TIP after loops 1-14"));
+            return Err(out_of_order("TIP after loops 1-10"));
         };
         let clears = each_clear_delayed(ctx, &[1, 2], self.applied_delay_ns())?;
         let Some(last) = clears
@@ -557,7 +541,7 @@ impl UshapeObjectRun {
         let (Some(axis), Some(tip), Some(residual)) =
             (self.axis, self.tip.as_ref(), self.axis_residual_mm)
         else {
-            return Err(not_enough("loops 1-14 and the tip are needed"));
+            return Err(not_enough("loops 1-10 and the tip are needed"));
         };
         let rot = rot_with_z_along(&axis.dir).map_err(refused)?;
         let record_sigma = match self.mount {
@@ -667,7 +651,7 @@ impl Procedure for UshapeObjectRun {
                 self.phase = Phase::Loop;
                 Ok(())
             }
-            Step::Loop => Err(out_of_order("fourteen loops done: TIP")),
+            Step::Loop => Err(out_of_order("ten loops done: TIP")),
             Step::Tip if self.loops.len() == LOOPS && self.tip.is_none() => {
                 if n.is_some_and(|k| k != 1) {
                     return Err(out_of_order("ushape-object has one tip: TIP 1"));
@@ -676,7 +660,7 @@ impl Procedure for UshapeObjectRun {
                 Ok(())
             }
             Step::Tip if self.tip.is_some() => Err(out_of_order("the tip is done: FINISH")),
-            Step::Tip => Err(out_of_order("TIP after loops 1-14")),
+            Step::Tip => Err(out_of_order("TIP after loops 1-10")),
             other => Err(out_of_order(format!(
                 "ushape-object has no {} step",
                 other.name()
@@ -697,7 +681,7 @@ impl Procedure for UshapeObjectRun {
     fn get(&self, key: &str, _index: Option<u32>) -> Option<Result<String, ErrorReply>> {
         let axis = self
             .axis
-            .ok_or_else(|| out_of_order(format!("{key} after loop 10")));
+            .ok_or_else(|| out_of_order(format!("{key} after loop 6")));
         match key {
             "axis_rot" => Some(axis.map(|a| format_orient(&a.rot))),
             "axis_pos" => Some(axis.map(|a| format_pos(&self.axis_pos(&a)))),

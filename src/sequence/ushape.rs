@@ -353,13 +353,6 @@ fn twin_loops(seq: &mut Sequence, centre: &str, k: usize, var: &str, g: &LoopGeo
     beam_loop(seq, centre, k + 1, var, g, approach, Turn::Clockwise);
 }
 
-/// Twin loops `k`, `k + 1` about `centre`, then twins `k + 2`, `k + 3` started on the
-/// opposite side; the last reply (the four loops' mean) into `var`.
-fn twin_pairs(seq: &mut Sequence, centre: &str, k: usize, var: &str, g: &LoopGeom, approach: f64) {
-    twin_loops(seq, centre, k, &format!("posL{}", k + 1), g, approach);
-    twin_loops(seq, centre, k + 2, var, &opposite_start(g), approach);
-}
-
 /// The loop `g` started on the far side of its centre (the other end of the bisector,
 /// as far from both beams).
 fn opposite_start(g: &LoopGeom) -> LoopGeom {
@@ -369,9 +362,9 @@ fn opposite_start(g: &LoopGeom) -> LoopGeom {
     }
 }
 
-/// ushape-object: loop 1 finds the crossing far from the tip, two twin pairs (2–5,
-/// started on opposite sides) around it; loop 6 lifted (toward the tip) finds it there,
-/// pairs 7–10 around it (all in the home orientation); pairs 11–14 in `axis_rot` around
+/// ushape-object: loop 1 finds the crossing far from the tip, twins 2–3 around it; loop 4
+/// lifted (toward the tip) finds it there, twins 5–6 around it (all in the home
+/// orientation); twins 7–8 and 9–10 (started on opposite sides) in `axis_rot` around
 /// `axis_pos`; then the tip down through the beams along the axis
 /// and up again.
 pub(super) fn ushape_object(n: &SequenceNominal) -> Result<Sequence, SequenceError> {
@@ -408,35 +401,37 @@ pub(super) fn ushape_object(n: &SequenceNominal) -> Result<Sequence, SequenceErr
         "RUN",
     );
     seq.request("NOM MOUNT flange");
-    // Loops 1-5 the lift further from the tip; the lift (toward the tip) brings the
-    // axis point `low` above the tip to the crossing for loops 6-14 and the tip.
+    // Loops 1-3 the lift further from the tip; the lift (toward the tip) brings the
+    // axis point `low` above the tip to the crossing for loops 4-10 and the tip.
     let c1 = flange_with_axis_point_at(&crossing, &tip, &dir, low + lift, &home);
     let l1 = seq.constant("pL1", arr(&c1), quat(&home));
     beam_loop(&mut seq, &l1, 1, "posL1", &g, approach, Turn::Counter);
-    // Twins 2-3 about loop 1's crossing (cellcal measures the residual delay where they
-    // agree), twins 4-5 started on the opposite side: their mean is the crossing far from
-    // the tip. Each group below is the same two pairs, so what a loop at speed gets wrong
-    // (the same both ways round, opposite from the other side) leaves their means alone.
+    // Twins 2-3 about loop 1's crossing: cellcal measures the residual delay where they
+    // agree, and their mean is the crossing far from the tip.
     let l2 = set_from_pos(&mut seq, "pL2", "posL1", RotSrc::Target(l1.clone()));
-    twin_pairs(&mut seq, &l2, 2, "posL5", &g, approach);
-    let l5 = set_from_pos(&mut seq, "pL5", "posL5", RotSrc::Target(l1.clone()));
-    seq.say(format!("loop 6: lifted {lift} mm"));
+    twin_loops(&mut seq, &l2, 2, "posL3", &g, approach);
+    let l3 = set_from_pos(&mut seq, "pL3", "posL3", RotSrc::Target(l1.clone()));
+    seq.say(format!("loop 4: lifted {lift} mm"));
     beam_loop_offset(
         &mut seq,
-        &l5,
+        &l3,
         g.normal * lift,
-        (6, Turn::Counter),
-        "posL6",
+        (4, Turn::Counter),
+        "posL4",
         &g,
         approach,
     );
-    let l7 = set_from_pos(&mut seq, "pL7", "posL6", RotSrc::Target(l1.clone()));
-    twin_pairs(&mut seq, &l7, 7, "posL10", &g, approach);
+    let l5 = set_from_pos(&mut seq, "pL5", "posL4", RotSrc::Target(l1.clone()));
+    twin_loops(&mut seq, &l5, 5, "posL6", &g, approach);
     seq.request_orient("GET axis_rot", "oAxis");
     seq.request_pos("GET axis_pos", "posAxis");
-    let l11 = set_from_pos(&mut seq, "pL11", "posAxis", RotSrc::Orient("oAxis".into()));
-    twin_pairs(&mut seq, &l11, 11, "posL14", &g, approach);
-    let t = set_from_pos(&mut seq, "pTip1", "posL14", RotSrc::Orient("oAxis".into()));
+    let l7 = set_from_pos(&mut seq, "pL7", "posAxis", RotSrc::Orient("oAxis".into()));
+    // Twins 7-8, then 9-10 started on the opposite side: what a loop gets wrong along
+    // its start direction (both ways of a twin pair alike) comes out opposite there, and
+    // the four loops' mean places the axis near the tip for the tip.
+    twin_loops(&mut seq, &l7, 7, "posL8", &g, approach);
+    twin_loops(&mut seq, &l7, 9, "posL10", &opposite_start(&g), approach);
+    let t = set_from_pos(&mut seq, "pTip1", "posL10", RotSrc::Orient("oAxis".into()));
     seq.say("tip: down along the axis through the beams and up again");
     let top = arr(&(g.normal * (low + OBJECT_TIP_TRAVEL_MM)));
     let bottom = arr(&(g.normal * (low - OBJECT_TIP_TRAVEL_MM)));
@@ -518,11 +513,11 @@ mod tests {
                 _ => None,
             })
             .collect();
-        assert_eq!(circles.len(), 14);
+        assert_eq!(circles.len(), 10);
         let dot =
             |a: [f64; 3], b: [f64; 3]| -> f64 { a.iter().zip(b.iter()).map(|(x, y)| x * y).sum() };
-        // Twins run opposite ways; the second pair of each group starts opposite.
-        for k in [1, 3, 6, 8, 10, 12] {
+        // Twins 2-3, 5-6, 7-8, 9-10 run opposite ways; 9-10 start opposite to 7-8.
+        for k in [1, 4, 6, 8] {
             assert!(
                 dot(circles[k].1, circles[k + 1].1) < -0.99,
                 "loops {} {}",
@@ -530,20 +525,13 @@ mod tests {
                 k + 2
             );
         }
-        for k in [1, 6, 10] {
-            assert!(
-                dot(circles[k].0, circles[k + 2].0) < 0.0,
-                "loops {} {}",
-                k + 1,
-                k + 3
-            );
-        }
+        assert!(dot(circles[6].0, circles[8].0) < 0.0);
         let replies: Vec<String> = seq.reply_vars().into_iter().map(|(v, _)| v).collect();
         assert_eq!(
             replies,
             [
-                "posL1", "posL2", "posL3", "posL4", "posL5", "posL6", "posL7", "posL8", "posL9",
-                "posL10", "oAxis", "posAxis", "posL11", "posL12", "posL13", "posL14"
+                "posL1", "posL2", "posL3", "posL4", "posL5", "posL6", "oAxis", "posAxis", "posL7",
+                "posL8", "posL9", "posL10"
             ]
         );
         // The tip step: two moves at the tip speed, down then up.
