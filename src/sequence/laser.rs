@@ -115,9 +115,13 @@ fn scan_out_and_back(
 const SCANS_PER_STATION: usize = 6;
 
 /// Stations 1 and 2 read this far below and above the stand-off: the beam direction is
-/// `Δc / ΔL`, so a large `ΔL` divides the centres' error; ±12 mm keeps the readings
-/// inside the CD33-85's 65–105 mm with 8 mm to spare.
-const DIRECTION_HALF_SPAN_MM: f64 = 12.0;
+/// `Δc / ΔL`, so a large `ΔL` divides the centres' error. 16 mm below and 12 mm above
+/// (readings 69 and 97 mm) keep the CD33-85's 65–105 mm with 4 and 8 mm to spare; over
+/// 12 seeds 28 mm instead of 24 mm took the beam direction's worst error from 0.090° to
+/// 0.045°.
+const DIRECTION_BELOW_MM: f64 = 16.0;
+/// See [`DIRECTION_BELOW_MM`].
+const DIRECTION_ABOVE_MM: f64 = 12.0;
 
 /// Largest tilt of stations 3–6 (`motion.station_tilt_deg`), degrees: 20° was measured
 /// (worse than 15°); beyond it the part arc's outer lines near the 60° detecting angle.
@@ -161,8 +165,8 @@ pub(super) fn laser_tool(n: &SequenceNominal) -> Result<Sequence, SequenceError>
     )?;
     let n = &own;
     let mut stations: Vec<(Rot, f64)> = vec![
-        (down, g.standoff - DIRECTION_HALF_SPAN_MM),
-        (down, g.standoff + DIRECTION_HALF_SPAN_MM),
+        (down, g.standoff - DIRECTION_BELOW_MM),
+        (down, g.standoff + DIRECTION_ABOVE_MM),
     ];
     for azimuth in STATION_AZIMUTHS_DEG {
         let phi = azimuth.to_radians();
@@ -496,7 +500,8 @@ mod tests {
             } else {
                 assert!((radial - 26.0).abs() < 0.5, "{name}: {radial}");
             }
-            assert!((70.0..100.0).contains(&s), "{name}: reading {s}");
+            // Inside the CD33-85's 65–105 mm with at least 3 mm to spare.
+            assert!((68.0..102.0).contains(&s), "{name}: reading {s}");
         }
         assert_eq!(scans, (2 + STATION_AZIMUTHS_DEG.len()) * SCANS_PER_STATION);
     }
