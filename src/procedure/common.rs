@@ -807,6 +807,16 @@ impl PairDelay {
     pub fn usable(&self) -> bool {
         self.sigma_ns <= MAX_APPLIED_DELAY_SIGMA_NS
     }
+
+    /// Why a delay that is not [`usable`](Self::usable) is left out: `loops` (e.g. "the
+    /// opposite loops") see it with a σ too wide to apply.
+    pub fn too_uncertain(&self, loops: &str) -> String {
+        format!(
+            "{loops} see {:.2} ± {:.2} ms: too uncertain to apply",
+            crate::time::to_ms(self.delay_ns),
+            self.sigma_ns / 1e6
+        )
+    }
 }
 
 /// The pair's crossings may disagree by this much once the delay is removed, mm: the

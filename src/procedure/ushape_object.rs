@@ -334,11 +334,7 @@ impl UshapeObjectRun {
         };
         let d = delay_from_opposite_loops(&a.record, &b.record)?;
         if !d.usable() {
-            let why = format!(
-                "loops 2 and 3 see {:.2} ± {:.2} ms: too uncertain to apply",
-                crate::time::to_ms(d.delay_ns),
-                d.sigma_ns / 1e6
-            );
+            let why = d.too_uncertain("loops 2 and 3");
             tracing::info!(reason = %why, "no residual delay applied");
             self.delay_unused = Some(why);
             for l in &mut self.loops {

@@ -239,11 +239,7 @@ impl UshapeToolRun {
         }
         let d = delay_from_opposite_loops(&a.record, &b.record)?;
         if !d.usable() {
-            let why = format!(
-                "the opposite loops see {:.2} ± {:.2} ms: too uncertain to apply",
-                crate::time::to_ms(d.delay_ns),
-                d.sigma_ns / 1e6
-            );
+            let why = d.too_uncertain("the opposite loops");
             tracing::info!(reason = %why, "no residual delay applied");
             self.delay = Delay::Unmeasured(why);
             return Ok(());
