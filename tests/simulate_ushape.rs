@@ -3,9 +3,8 @@
 //!
 //! The limits are the issue's: ushape-tool within 0.05 mm of the true rod TCP in 60 s,
 //! ushape-object within 0.05 mm and 0.1° in 30 s. ushape-tool meets its limit at 50 mm/s
-//! and at the loops' full speed (300–500 mm/s), ushape-object at 400 mm/s; tests a chain
-//! does not meet yet are ignored (figures in their reasons); the runs themselves are
-//! checked.
+//! and at the loops' full speed (300–500 mm/s), ushape-object at 400 mm/s; every limit
+//! test runs.
 
 use cellcal::cli::simulate::{simulate, SimulateArgs};
 use cellcal::sim::cell::ProcedureReport;
