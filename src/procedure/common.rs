@@ -808,6 +808,18 @@ impl PairDelay {
         self.sigma_ns <= MAX_APPLIED_DELAY_SIGMA_NS
     }
 
+    /// Logs the delay as applied, measured from `loops` (e.g. "loops 1 and 2").
+    pub fn log_applied(&self, loops: &str) {
+        tracing::info!(
+            loops,
+            delay_ms = crate::time::to_ms(self.delay_ns),
+            sigma_ms = self.sigma_ns / 1e6,
+            disagreement_before_mm = self.disagreement_before_mm,
+            disagreement_mm = self.disagreement_mm,
+            "residual delay from the opposite loops (applied)"
+        );
+    }
+
     /// Why a delay that is not [`usable`](Self::usable) is left out: `loops` (e.g. "the
     /// opposite loops") see it with a σ too wide to apply.
     pub fn too_uncertain(&self, loops: &str) -> String {

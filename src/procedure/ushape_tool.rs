@@ -244,13 +244,7 @@ impl UshapeToolRun {
             self.delay = Delay::Unmeasured(why);
             return Ok(());
         }
-        tracing::info!(
-            delay_ms = crate::time::to_ms(d.delay_ns),
-            sigma_ms = d.sigma_ns / 1e6,
-            disagreement_before_mm = d.disagreement_before_mm,
-            disagreement_mm = d.disagreement_mm,
-            "residual delay from the opposite loops 1 and 2 (applied)"
-        );
+        d.log_applied("loops 1 and 2");
         for l in &mut self.loops {
             l.fix = l.record.solve(d.delay_ns)?;
         }
