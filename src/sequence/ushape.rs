@@ -47,8 +47,11 @@ fn loop_turns(radius: f64, speed: f64, free_arc: f64) -> u32 {
     }
     let turn = std::f64::consts::TAU * radius;
     let turns = CRUISE_TURNS + 2.0 * (ramp + LOOP_CRUISE_MARGIN_MM) / turn;
-    // Bounded: a loop speed the robot cannot reach is clamped by it anyway.
-    turns.ceil().clamp(1.0, 20.0) as u32
+    // Bounded by what the daemon's loop fit takes (a loop speed the robot cannot reach
+    // is clamped by it anyway).
+    turns
+        .ceil()
+        .clamp(1.0, f64::from(crate::align::arc::MAX_LOOP_TURNS)) as u32
 }
 
 fn loop_geom(n: &SequenceNominal, object_radius: f64) -> Result<LoopGeom, SequenceError> {
