@@ -208,6 +208,13 @@ fn run_tip_down_up(cell: &mut Cell, k: usize, late_ns: Nanos) -> Vec3 {
     pos(&cell.ok("END TIP"))
 }
 
+/// `FINISH` must save the run; the saved TCP's distance from the truth, mm.
+fn finish_tcp_error(cell: &mut Cell) -> f64 {
+    let r = cell.send("FINISH");
+    assert!(r.starts_with("OK DONE"), "{r}");
+    (pos(&cell.ok("GET tframe_trans")) - tcp_e()).norm()
+}
+
 /// TCP error of a run whose tips come down and up with edges stamped `late_ns` late.
 fn tcp_error_down_up(late_ns: Nanos) -> f64 {
     let mut cell = Cell::new(ProcedureConfig::default(), 24);
@@ -215,9 +222,7 @@ fn tcp_error_down_up(late_ns: Nanos) -> f64 {
     for k in 0..5 {
         run_tip_down_up(&mut cell, k, late_ns);
     }
-    let r = cell.send("FINISH");
-    assert!(r.starts_with("OK DONE"), "{r}");
-    (pos(&cell.ok("GET tframe_trans")) - tcp_e()).norm()
+    finish_tcp_error(&mut cell)
 }
 
 #[test]
@@ -284,10 +289,8 @@ fn an_aim_loop_takes_back_a_lift_that_drifts_off_the_aimed_axis() {
         let side = u_b.cross(&Vec3::z()).normalize() * 0.6;
         run_tip(&mut cell, k, side);
     }
-    let r = cell.send("FINISH");
-    assert!(r.starts_with("OK DONE"), "{r}");
-    let tcp = pos(&cell.ok("GET tframe_trans"));
-    assert!((tcp - tcp_e()).norm() < 0.1, "tcp {tcp} truth {}", tcp_e());
+    let err = finish_tcp_error(&mut cell);
+    assert!(err < 0.1, "tcp {err} mm off the truth");
 }
 
 #[test]
@@ -311,10 +314,8 @@ fn twin_lifted_and_aim_loops_are_taken_as_pairs() {
         }
         run_tip(&mut cell, k, Vec3::zeros());
     }
-    let r = cell.send("FINISH");
-    assert!(r.starts_with("OK DONE"), "{r}");
-    let tcp = pos(&cell.ok("GET tframe_trans"));
-    assert!((tcp - tcp_e()).norm() < 0.1, "tcp {tcp} truth {}", tcp_e());
+    let err = finish_tcp_error(&mut cell);
+    assert!(err < 0.1, "tcp {err} mm off the truth");
 }
 
 #[test]

@@ -560,23 +560,28 @@ mod tests {
         }
     }
 
-    #[test]
-    fn circle_is_two_movec_through_the_quarter_points() {
-        let mut seq = Sequence::new(sequence::Procedure::UshapeTool);
-        seq.push(Instr::Circle {
-            centre: Place::at("pC"),
-            start: [10.0, 0.0, 0.0],
-            normal: [0.0, 0.0, 1.0],
-            turns: 1,
-            speed_mm_s: 300.0,
-        });
+    /// The RAPID text of a 10 mm loop of `turns` turns about `pC` at 300 mm/s.
+    fn circle_text(turns: u32) -> String {
         let mut w = Writer {
             text: String::new(),
             indent: 0,
         };
-        write_instr(&mut w, "M", &seq.instrs[0]).expect("writes");
+        let circle = Instr::Circle {
+            centre: Place::at("pC"),
+            start: [10.0, 0.0, 0.0],
+            normal: [0.0, 0.0, 1.0],
+            turns,
+            speed_mm_s: 300.0,
+        };
+        write_instr(&mut w, "M", &circle).expect("writes");
+        w.text
+    }
+
+    #[test]
+    fn circle_is_two_movec_through_the_quarter_points() {
+        let text = circle_text(1);
         assert_eq!(
-            w.text,
+            text,
             "MoveC Offs(pC,0,10,0), Offs(pC,-10,0,0), vCc300, z1, tool0 \\WObj:=wobj0;\n\
              MoveC Offs(pC,0,-10,0), Offs(pC,10,0,0), vCc300, fine, tool0 \\WObj:=wobj0;\n"
         );
@@ -584,21 +589,9 @@ mod tests {
 
     #[test]
     fn a_loop_of_two_turns_is_four_movec_blended_until_the_last() {
-        let mut seq = Sequence::new(sequence::Procedure::UshapeTool);
-        seq.push(Instr::Circle {
-            centre: Place::at("pC"),
-            start: [10.0, 0.0, 0.0],
-            normal: [0.0, 0.0, 1.0],
-            turns: 2,
-            speed_mm_s: 300.0,
-        });
-        let mut w = Writer {
-            text: String::new(),
-            indent: 0,
-        };
-        write_instr(&mut w, "M", &seq.instrs[0]).expect("writes");
-        let lines: Vec<&str> = w.text.lines().collect();
-        assert_eq!(lines.len(), 4, "{}", w.text);
+        let text = circle_text(2);
+        let lines: Vec<&str> = text.lines().collect();
+        assert_eq!(lines.len(), 4, "{}", text);
         assert_eq!(lines.iter().filter(|l| l.contains(", z1,")).count(), 3);
         assert!(
             lines[3].contains("Offs(pC,10,0,0), vCc300, fine"),
