@@ -264,6 +264,73 @@ pub fn scan_profile(ctx: &Ctx) -> Result<Profile, ErrorReply> {
     Ok(profile)
 }
 
+/// A stationary `MEASURE`: the settle window's readings averaged, and the flange pose
+/// in the middle of them.
+#[derive(Debug, Clone, Copy)]
+pub struct StillReading {
+    /// The flange pose in the middle of the readings, B.
+    pub flange: Pose,
+    /// Mean reading, mm.
+    pub mean: f64,
+    /// Standard deviation of the readings, mm.
+    pub sd: f64,
+}
+
+/// Averages the valid readings of `ctx`'s settle window that lie inside the pose span,
+/// checking that there are enough, that they scatter as a standing sensor's do and that
+/// the robot stood still.
+pub fn still_reading(ctx: &Ctx) -> Result<StillReading, ErrorReply> {
+    let valid: Vec<(i64, f64)> = ctx
+        .laser
+        .iter()
+        .filter_map(|r| {
+            r.value
+                .distance()
+                .filter(|d| d.is_finite())
+                .map(|d| (r.stamp, d))
+        })
+        .filter(|(t, _)| !outside_span(ctx, *t))
+        .collect();
+    if valid.len() < ctx.config.min_readings {
+        return Err(sensor(format!(
+            "{} valid readings inside the pose span in the settle window ({} in all)",
+            valid.len(),
+            ctx.laser.len()
+        )));
+    }
+    let n = valid.len() as f64;
+    let mean = valid.iter().map(|(_, d)| d).sum::<f64>() / n;
+    let sd = (valid.iter().map(|(_, d)| (d - mean).powi(2)).sum::<f64>() / n).sqrt();
+    if sd > 10.0 * ctx.config.laser_sigma_mm.max(1e-3) {
+        return Err(sensor(format!(
+            "readings scatter {sd:.3} mm while standing; redo"
+        )));
+    }
+    let (Some((t0, _)), Some((t1, _))) = (valid.first(), valid.last()) else {
+        return Err(sensor("no readings"));
+    };
+    let pose_at = |t: i64| {
+        ctx.track
+            .pose_at(t)
+            .map_err(|e| sensor(format!("measure: {e}")))
+    };
+    let (p0, p1) = (pose_at(*t0)?, pose_at(*t1)?);
+    if (p1.trans - p0.trans).norm() > 0.05 {
+        return Err(not_enough("the robot moved during the settle window; redo"));
+    }
+    let flange = pose_at((t0 + t1) / 2)?;
+    Ok(StillReading { flange, mean, sd })
+}
+
+/// Whether `stamp` lies outside the pose stream's sampled span (the controller pauses its
+/// pose reports while it waits for a reply): such readings are dropped, not failed on.
+fn outside_span(ctx: &Ctx, stamp: i64) -> bool {
+    matches!(
+        ctx.track.pose_at(stamp),
+        Err(crate::align::AlignError::OutsideSpan { .. })
+    )
+}
+
 /// The edge settings of a scan: the configured segment length and slope change, and
 /// the reading threshold (the blisk's table) if any.
 pub fn edge_config(config: &ProcedureConfig, max_reading_mm: Option<f64>) -> EdgeConfig {

@@ -426,6 +426,7 @@ impl Engine {
             station_error_mm: vec![],
             mean_error_mm: rec.quality.mean_error_mm,
             max_error_mm: rec.quality.max_error_mm,
+            reading_correction: super::laser_tool::reading_correction_from(&rec.diagnostics),
         })
     }
 

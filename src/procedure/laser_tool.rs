@@ -13,13 +13,17 @@
 //! [`crate::solve::laser_beam::solve_laser_tool`]: the beam direction from the stations of
 //! one orientation at two heights (`c₁ − c₂ = −(L₁ − L₂) R d`, with its scale check) and
 //! the tool point from the four-point solve over all stations, each centre moved to the
-//! stand-off reading.
+//! stand-off reading. Then, when the run has them, the stationary readings of `MEASURE`:
+//! the reading sweep over the top face (face 2) gives the sensor's reading error round
+//! the stand-off ([`crate::solve::laser_linearity`]), and the readings on the outer wall
+//! (face 1, radius from `NOM RADIUS`) set the tool point along the beam
+//! ([`crate::solve::laser_wall`]), which the tilted stations see only through `sin θ`.
 //!
 //! Pure state machine: the data arrive in each call's [`Ctx`].
 
 use super::common::{
-    detect_edge_either_way, edge_config, jv, not_enough, out_of_order, refused, scan_edge, Ctx,
-    Outcome, Procedure, ScanEdge,
+    detect_edge_either_way, edge_config, jv, not_enough, out_of_order, refused, scan_edge,
+    still_reading, Ctx, Outcome, Procedure, ScanEdge,
 };
 use super::config::ProcedureConfig;
 use crate::geometry::{angle_between_deg, rot_with_z_along, Pose, Rot, Vec3};
@@ -29,6 +33,10 @@ use crate::rapid::literal::{format_orient, format_pos};
 use crate::record::Quality;
 use crate::solve::circle::{fit_circle, Circle3};
 use crate::solve::laser_beam::{self, LaserBeamConfig};
+use crate::solve::laser_linearity::{
+    sweep_correction, ReadingCorrection, SweepConfig, SweepFit, SweepReading,
+};
+use crate::solve::laser_wall::{shift_along_beam, WallConfig, WallFit, WallGeometry, WallReading};
 use crate::time::{from_ms, Nanos};
 use serde_json::{json, Value};
 use std::collections::BTreeMap;
@@ -69,6 +77,16 @@ impl Station {
     }
 }
 
+/// `MEASURE` face of laser-tool: the calibrator's outer wall.
+pub const WALL_FACE: u32 = 1;
+/// `MEASURE` face of laser-tool: the calibrator's top face, stepped along the beam (the
+/// reading sweep).
+pub const SWEEP_FACE: u32 = 2;
+/// Most wall readings.
+pub const MAX_WALL_READINGS: usize = 8;
+/// Most sweep readings.
+pub const MAX_SWEEP_READINGS: usize = 32;
+
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 enum Phase {
     Between,
@@ -82,6 +100,10 @@ pub struct LaserToolRun {
     standoff_mm: f64,
     phase: Phase,
     stations: Vec<Station>,
+    /// The calibrator's outer wall radius (`NOM RADIUS`), mm.
+    wall_radius_mm: Option<f64>,
+    walls: Vec<WallReading>,
+    sweep: Vec<SweepReading>,
 }
 
 impl LaserToolRun {
@@ -91,6 +113,9 @@ impl LaserToolRun {
             standoff_mm: config.standoff_mm,
             phase: Phase::Between,
             stations: Vec::new(),
+            wall_radius_mm: None,
+            walls: Vec::new(),
+            sweep: Vec::new(),
         }
     }
 
@@ -134,6 +159,7 @@ impl LaserToolRun {
             reading_mm = edge.edge_reading,
             rms_mm = ?edge.rms_mm,
             slopes = ?edge.slopes,
+            segments = ?edge.n_fit,
             readings = edge.n_valid,
             "inner edge found"
         );
@@ -171,9 +197,14 @@ impl LaserToolRun {
                 None => s.flange.trans,
             })
             .collect();
-        let (circle, dropped) =
-            robust_station_circle(&pts).map_err(|e| refused(format!("station: {e}; redo it")))?;
-        station.dropped = dropped;
+        let strong = strong_scans(&station.scans);
+        let subset: Vec<Vec3> = strong.iter().filter_map(|&i| pts.get(i).copied()).collect();
+        let (circle, dropped) = robust_station_circle(&subset)
+            .map_err(|e| refused(format!("station: {e}; redo it")))?;
+        station.dropped = (0..pts.len())
+            .filter(|i| !strong.contains(i))
+            .chain(dropped.iter().filter_map(|&k| strong.get(k).copied()))
+            .collect();
         let spread = reading_spread(station);
         tracing::info!(
             step = "station",
@@ -186,6 +217,93 @@ impl LaserToolRun {
         station.circle = Some(circle);
         self.phase = Phase::Between;
         Ok(format_pos(&circle.center))
+    }
+
+    /// The wall readings' shift along the beam, when there are any, about the axis of the
+    /// stations' edge circle.
+    fn wall_fit(
+        &self,
+        tool: &laser_beam::LaserTool,
+        config: &ProcedureConfig,
+    ) -> Result<Option<WallFit>, ErrorReply> {
+        let Some(radius_mm) = self.wall_radius_mm.filter(|_| !self.walls.is_empty()) else {
+            return Ok(None);
+        };
+        let edge = self
+            .edge_circle_b(tool)
+            .ok_or_else(|| refused("the stations' edge points give no calibrator axis"))?;
+        let wall = WallGeometry {
+            centre_b: edge.center,
+            axis_b: edge.normal,
+            radius_mm,
+        };
+        let cfg = WallConfig {
+            reading_sigma_mm: config.laser_sigma_mm.hypot(config.robot_sigma_mm / 3.0),
+            ..WallConfig::default()
+        };
+        let fit = shift_along_beam(tool, &wall, &self.walls, &cfg)
+            .map_err(|e| refused(format!("laser tool: {e}")))?;
+        tracing::info!(
+            step = "finish",
+            shift_mm = fit.shift_mm,
+            per_reading_mm = ?fit.per_reading_mm,
+            sigma_mm = fit.sigma_mm,
+            "tool point along the beam set by the wall"
+        );
+        Ok(Some(fit))
+    }
+
+    /// The sweep's reading correction, when there was a sweep: over the top face, whose
+    /// normal is the edge circle's.
+    fn sweep_fit(
+        &self,
+        tool: &laser_beam::LaserTool,
+        config: &ProcedureConfig,
+    ) -> Result<Option<SweepFit>, ErrorReply> {
+        if self.sweep.is_empty() {
+            return Ok(None);
+        }
+        let edge = self
+            .edge_circle_b(tool)
+            .ok_or_else(|| refused("the stations' edge points give no top face"))?;
+        let cfg = SweepConfig {
+            standoff_mm: self.standoff_mm,
+            max_tilt_deg: config.max_station_tilt_deg,
+            ..SweepConfig::default()
+        };
+        let fit = sweep_correction(&tool.dir_e, &edge.normal, &self.sweep, &cfg)
+            .map_err(|e| refused(format!("laser tool: {e}")))?;
+        tracing::info!(
+            step = "finish",
+            nodes = ?fit.correction.nodes(),
+            slope = fit.slope,
+            "reading correction from the sweep"
+        );
+        Ok(Some(fit))
+    }
+
+    /// The calibrator's edge circle in B, through every scan's edge point as the solved
+    /// tool places it (outliers left out), its normal turned up against station 1's beam.
+    /// The stations' own circles are of flange positions, level however the calibrator
+    /// stands; this one is tilted with it.
+    fn edge_circle_b(&self, tool: &laser_beam::LaserTool) -> Option<Circle3> {
+        let points: Vec<Vec3> = self
+            .stations
+            .iter()
+            .flat_map(|st| {
+                st.scans
+                    .iter()
+                    .enumerate()
+                    .filter(|(k, _)| !st.dropped.contains(k))
+                    .map(|(_, s)| tool.point_in_base(&s.flange, s.reading))
+            })
+            .collect();
+        let mut circle = fit_circle(&points).ok()?;
+        let beam = self.stations.first()?.rot()? * tool.dir_e;
+        if circle.normal.dot(&beam) > 0.0 {
+            circle.normal = -circle.normal;
+        }
+        Some(circle)
     }
 
     fn solve(&self, config: &ProcedureConfig) -> Result<Outcome, ErrorReply> {
@@ -224,8 +342,18 @@ impl LaserToolRun {
             centre_sigma_mm: centre_sigma.max(1e-6),
             ..LaserBeamConfig::default()
         };
-        let tool = laser_beam::solve_laser_tool(&stations, &cfg)
+        let stations_only = laser_beam::solve_laser_tool(&stations, &cfg)
             .map_err(|e| refused(format!("laser tool: {e}")))?;
+        let sweep = self.sweep_fit(&stations_only, config)?;
+        let corrected = laser_beam::LaserTool {
+            reading_correction: sweep.as_ref().map(|f| f.correction.clone()),
+            ..stations_only
+        };
+        let wall = self.wall_fit(&corrected, config)?;
+        let tool = match &wall {
+            Some(fit) => corrected.shifted_along_beam(fit.shift_mm),
+            None => corrected,
+        };
         let rot = rot_with_z_along(&tool.dir_e).map_err(refused)?;
         let tcp = tool.point_in_flange(self.standoff_mm);
         let mut literals = BTreeMap::new();
@@ -261,6 +389,17 @@ impl LaserToolRun {
                 "calibrator_centre_b": jv(&tool.centre_b),
                 "station_error_mm": tool.station_error_mm,
                 "centre_sigma_mm": centre_sigma,
+                "reading_correction": sweep.as_ref().map(|f| f.correction.nodes().to_vec()),
+                "sweep": sweep.as_ref().map(|f| json!({
+                    "slope": f.slope,
+                    "max_error_mm": f.max_error_mm,
+                })),
+                "wall": wall.map(|f| json!({
+                    "shift_mm": f.shift_mm,
+                    "per_reading_mm": f.per_reading_mm,
+                    "spread_mm": f.spread_mm,
+                    "sigma_mm": f.sigma_mm,
+                })),
             }),
         })
     }
@@ -443,6 +582,32 @@ const OUTLIER_SIGMAS: f64 = 4.0;
 /// within a few hundredths of the circle.
 const OUTLIER_FLOOR_MM: f64 = 0.06;
 
+/// An edge is weak when either fitted line has fewer samples than this: the edge lies
+/// near an end of the scan's constant-speed phase (the spot landed millimetres off the
+/// nominal edge), and a short line bends its intersection. At the 1 kHz frames of the
+/// serial line and 40 mm/s, 40 samples are 1.6 mm of travel, four corner exclusions.
+const WEAK_EDGE_SIDE_SAMPLES: usize = 40;
+
+/// The scans a station's circle is fitted to: all but the radial lines (out-and-back
+/// pairs, scans `2j` and `2j + 1`) with a weak edge on either leg, dropped together so
+/// that each line kept still cancels its stamps' error; all of them when fewer than
+/// [`MIN_SCANS_PER_STATION`] would be left.
+fn strong_scans(scans: &[ScanFix]) -> Vec<usize> {
+    let weak = |i: usize| {
+        scans
+            .get(i)
+            .is_some_and(|s| s.counts.iter().any(|&n| n < WEAK_EDGE_SIDE_SAMPLES))
+    };
+    let strong: Vec<usize> = (0..scans.len())
+        .filter(|&i| !weak(i) && !weak(i ^ 1))
+        .collect();
+    if strong.len() >= MIN_SCANS_PER_STATION {
+        strong
+    } else {
+        (0..scans.len()).collect()
+    }
+}
+
 /// A point's distance from a circle in 3-D, mm.
 fn circle_residual(c: &Circle3, p: &Vec3) -> f64 {
     let w = p - c.center;
@@ -519,8 +684,19 @@ impl Procedure for LaserToolRun {
                 self.standoff_mm = *mm;
                 Ok(())
             }
-            Nominal::Standoff(_) => Err(out_of_order("NOM STANDOFF only before station 1")),
-            _ => Err(out_of_order("laser-tool takes NOM STANDOFF only")),
+            Nominal::Radius(mm) if self.stations.is_empty() => {
+                if !(mm.is_finite() && *mm > 0.0) {
+                    return Err(ErrorReply::new(405, "radius must be positive"));
+                }
+                self.wall_radius_mm = Some(*mm);
+                Ok(())
+            }
+            Nominal::Standoff(_) | Nominal::Radius(_) => Err(out_of_order(
+                "NOM STANDOFF and NOM RADIUS only before station 1",
+            )),
+            _ => Err(out_of_order(
+                "laser-tool takes NOM STANDOFF and NOM RADIUS only",
+            )),
         }
     }
 
@@ -576,6 +752,51 @@ impl Procedure for LaserToolRun {
         }
     }
 
+    fn measure(&mut self, face: u32, index: u32, ctx: &Ctx) -> Result<String, ErrorReply> {
+        if self.phase != Phase::Between {
+            return Err(out_of_order("MEASURE inside a station"));
+        }
+        let (done, most) = match face {
+            WALL_FACE if self.wall_radius_mm.is_none() => {
+                return Err(out_of_order("MEASURE on the wall needs NOM RADIUS first"));
+            }
+            WALL_FACE => (self.walls.len(), MAX_WALL_READINGS),
+            SWEEP_FACE => (self.sweep.len(), MAX_SWEEP_READINGS),
+            _ => {
+                return Err(out_of_order(format!(
+                    "laser-tool measures face {WALL_FACE} (the calibrator's wall) and \
+                     {SWEEP_FACE} (its top, the reading sweep) only"
+                )))
+            }
+        };
+        let next = done as u32 + 1;
+        if index != next || done >= most {
+            return Err(out_of_order(format!(
+                "face {face}: reading {next} is next (at most {most})"
+            )));
+        }
+        let still = still_reading(ctx)?;
+        tracing::info!(
+            step = if face == WALL_FACE { "wall" } else { "sweep" },
+            reading_mm = still.mean,
+            sd_mm = still.sd,
+            index,
+            "stationary reading"
+        );
+        if face == WALL_FACE {
+            self.walls.push(WallReading {
+                flange: still.flange,
+                reading_mm: still.mean,
+            });
+        } else {
+            self.sweep.push(SweepReading {
+                flange: still.flange,
+                reading_mm: still.mean,
+            });
+        }
+        Ok(format_pos(&still.flange.trans))
+    }
+
     fn finish(&mut self, config: &ProcedureConfig) -> Result<Outcome, ErrorReply> {
         if self.phase != Phase::Between {
             return Err(out_of_order("FINISH inside a station"));
@@ -595,7 +816,7 @@ impl Procedure for LaserToolRun {
                     "circle_rms_mm": st.circle.map(|c| c.rms_mm),
                     "reading_mm": st.reading(),
                     "reading_spread_mm": reading_spread(st),
-                    "outlier_scans": st.dropped.iter().map(|i| i + 1).collect::<Vec<_>>(),
+                    "left_out_scans": st.dropped.iter().map(|i| i + 1).collect::<Vec<_>>(),
                     "scans": st.scans.iter().map(|s| json!({
                         "flange": jv(&s.flange.trans),
                         "reading_mm": s.reading,
@@ -608,8 +829,35 @@ impl Procedure for LaserToolRun {
                 })
             })
             .collect();
-        json!({ "standoff_mm": self.standoff_mm, "stations": stations })
+        let walls: Vec<Value> = self
+            .walls
+            .iter()
+            .map(|w| json!({ "flange": jv(&w.flange.trans), "reading_mm": w.reading_mm }))
+            .collect();
+        json!({
+            "standoff_mm": self.standoff_mm,
+            "stations": stations,
+            "wall_radius_mm": self.wall_radius_mm,
+            "walls": walls,
+            "sweep": self.sweep.iter().map(|w| json!({ "flange": jv(&w.flange.trans), "reading_mm": w.reading_mm })).collect::<Vec<_>>(),
+        })
     }
+}
+
+/// The reading correction a laser-tool record's diagnostics hold (`solve` →
+/// `reading_correction`: `[[reading, error], …]`), if any.
+pub fn reading_correction_from(diagnostics: &Value) -> Option<ReadingCorrection> {
+    let nodes = diagnostics
+        .get("solve")?
+        .get("reading_correction")?
+        .as_array()?
+        .iter()
+        .map(|pair| {
+            let a = pair.as_array()?;
+            Some((a.first()?.as_f64()?, a.get(1)?.as_f64()?))
+        })
+        .collect::<Option<Vec<(f64, f64)>>>()?;
+    ReadingCorrection::from_nodes(nodes).ok()
 }
 
 fn phase_word(p: Phase) -> &'static str {
@@ -693,6 +941,57 @@ mod tests {
             edges_lost: false,
             config,
         }
+    }
+
+    fn scan_with_sides(counts: [usize; 2]) -> ScanFix {
+        ScanFix {
+            flange: Pose::new(Vec3::zeros(), Rot::identity()),
+            reading: 85.0,
+            rms: [0.005; 2],
+            slopes: [0.0, 1.0],
+            counts,
+            sigma_s: 0.003,
+            invalid: 0,
+        }
+    }
+
+    #[test]
+    fn a_weak_edge_drops_its_whole_line_unless_too_few_would_be_left() {
+        let mut scans: Vec<ScanFix> = (0..12).map(|_| scan_with_sides([120, 90])).collect();
+        scans[5] = scan_with_sides([90, 11]);
+        let kept = strong_scans(&scans);
+        assert_eq!(kept.len(), 10, "{kept:?}");
+        assert!(!kept.contains(&4) && !kept.contains(&5));
+        let weak: Vec<ScanFix> = (0..4)
+            .map(|k| scan_with_sides([if k < 2 { 90 } else { 12 }, 90]))
+            .collect();
+        assert_eq!(
+            strong_scans(&weak),
+            vec![0, 1, 2, 3],
+            "too few strong: all kept"
+        );
+    }
+
+    #[test]
+    fn wall_readings_need_the_radius_first_and_faces_one_and_two_only() {
+        let config = ProcedureConfig::default();
+        let (track, laser, _) = jittered_scan();
+        let ctx = laser_only(&track, &laser, &config);
+        let mut run = LaserToolRun::new(&config);
+        let e = run.measure(WALL_FACE, 1, &ctx).unwrap_err();
+        assert!(e.reason.contains("NOM RADIUS"), "{e:?}");
+        assert!(run.nom(&Nominal::Radius(f64::NAN)).is_err());
+        assert!(run.nom(&Nominal::Radius(-3.0)).is_err());
+        run.nom(&Nominal::Radius(25.0)).expect("before station 1");
+        let e = run.measure(3, 1, &ctx).unwrap_err();
+        assert!(e.reason.contains("face 1"), "{e:?}");
+        assert!(
+            run.measure(WALL_FACE, 2, &ctx).is_err(),
+            "reading 1 is next"
+        );
+        run.begin(Step::Station, Some(1)).expect("station 1");
+        assert!(run.nom(&Nominal::Radius(25.0)).is_err(), "after station 1");
+        assert!(run.measure(WALL_FACE, 1, &ctx).is_err(), "inside a station");
     }
 
     #[test]

@@ -8,7 +8,9 @@
 //!
 //! Pure state machine: the data arrive in each call's [`Ctx`].
 
-use super::common::{jv, not_enough, out_of_order, refused, sensor, Ctx, Outcome, Procedure};
+use super::common::{
+    jv, not_enough, out_of_order, refused, still_reading, Ctx, Outcome, Procedure, StillReading,
+};
 use super::config::ProcedureConfig;
 use crate::geometry::{Pose, Vec3};
 use crate::protocol::reply::ErrorReply;
@@ -203,50 +205,11 @@ impl Procedure for ThreePlaneRun {
                 "point {face} {index} already measured"
             )));
         }
-        let valid: Vec<(i64, f64)> = ctx
-            .laser
-            .iter()
-            .filter_map(|r| {
-                r.value
-                    .distance()
-                    .filter(|d| d.is_finite())
-                    .map(|d| (r.stamp, d))
-            })
-            .filter(|(t, _)| !outside_span(ctx, *t))
-            .collect();
-        if valid.len() < ctx.config.min_readings {
-            return Err(sensor(format!(
-                "{} valid readings inside the pose span in the settle window ({} in all)",
-                valid.len(),
-                ctx.laser.len()
-            )));
-        }
-        let n = valid.len() as f64;
-        let mean = valid.iter().map(|(_, d)| d).sum::<f64>() / n;
-        let sd = (valid.iter().map(|(_, d)| (d - mean).powi(2)).sum::<f64>() / n).sqrt();
-        if sd > 10.0 * ctx.config.laser_sigma_mm.max(1e-3) {
-            return Err(sensor(format!(
-                "readings scatter {sd:.3} mm while standing; redo"
-            )));
-        }
-        let (Some((t0, _)), Some((t1, _))) = (valid.first(), valid.last()) else {
-            return Err(sensor("no readings"));
-        };
-        let p0 = ctx
-            .track
-            .pose_at(*t0)
-            .map_err(|e| sensor(format!("measure: {e}")))?;
-        let p1 = ctx
-            .track
-            .pose_at(*t1)
-            .map_err(|e| sensor(format!("measure: {e}")))?;
-        if (p1.trans - p0.trans).norm() > 0.05 {
-            return Err(not_enough("the robot moved during the settle window; redo"));
-        }
-        let mid = ctx
-            .track
-            .pose_at((t0 + t1) / 2)
-            .map_err(|e| sensor(format!("measure: {e}")))?;
+        let StillReading {
+            flange: mid,
+            mean,
+            sd,
+        } = still_reading(ctx)?;
         let point = self.tool.point_in_base(&mid, mean);
         self.measured.insert((face, index), point);
         self.scatter.insert((face, index), sd);
@@ -264,13 +227,4 @@ impl Procedure for ThreePlaneRun {
             "reading_sd_mm": self.scatter.iter().map(|((f, i), s)| json!([f, i, s])).collect::<Vec<_>>(),
         })
     }
-}
-
-/// Whether `stamp` lies outside the pose stream's sampled span (the controller pauses its
-/// pose reports while it waits for a reply): such readings are dropped, not failed on.
-fn outside_span(ctx: &Ctx, stamp: i64) -> bool {
-    matches!(
-        ctx.track.pose_at(stamp),
-        Err(crate::align::AlignError::OutsideSpan { .. })
-    )
 }

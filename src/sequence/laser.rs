@@ -6,6 +6,7 @@ use super::{
     Sequence, SequenceError, SequenceNominal,
 };
 use crate::geometry::{Rot, Vec3};
+use std::f64::consts::PI;
 
 /// Standing time with pose reports on before a scan starts and after it stops, s: longer
 /// than the laser's response plus two report periods.
@@ -141,7 +142,9 @@ const STATION_AZIMUTHS_DEG: [f64; 4] = [0.0, 90.0, 180.0, 270.0];
 /// laser-tool: S = 6 stations, [`SCANS_PER_STATION`] radial lines each across the
 /// cylinder's inner edge. Stations 1 and 2 share the home orientation at two heights
 /// (the beam direction, 4.3.1.2 step 5); stations 3–6 are tilted about four
-/// horizontal axes, [`STATION_AZIMUTHS_DEG`] (step 6).
+/// horizontal axes, [`STATION_AZIMUTHS_DEG`] (step 6). Then the reading sweep
+/// ([`reading_sweep`]) and, with `cylinder.outer_radius_mm`, the two wall readings
+/// ([`wall_readings`]).
 pub(super) fn laser_tool(n: &SequenceNominal) -> Result<Sequence, SequenceError> {
     let g = laser_geom(n)?;
     let centre = vec3("cylinder.centre", n.cylinder.centre)?;
@@ -179,6 +182,20 @@ pub(super) fn laser_tool(n: &SequenceNominal) -> Result<Sequence, SequenceError>
     let mut seq = Sequence::new(Procedure::LaserTool);
     seq.say("laser-tool: beam of the laser sensor, on the bevelled cylinder");
     seq.request_then(format!("START laser-tool {}", names::LASER_TOOL), "RUN");
+    let outer = n
+        .cylinder
+        .outer_radius_mm
+        .map(|r| positive("cylinder.outer_radius_mm", r))
+        .transpose()?;
+    if let Some(r) = outer {
+        if r <= radius {
+            return Err(SequenceError::Nominal {
+                what: "cylinder.outer_radius_mm".into(),
+                reason: format!("must exceed the inner radius {radius}, got {r}"),
+            });
+        }
+        seq.request(format!("NOM RADIUS {}", num(r, 4)));
+    }
     for (k, (r, reading)) in stations.iter().enumerate() {
         let station = k + 1;
         seq.say(format!(
@@ -214,6 +231,17 @@ pub(super) fn laser_tool(n: &SequenceNominal) -> Result<Sequence, SequenceError>
         }
         seq.request_then("END STATION", "[");
     }
+    reading_sweep(&mut seq, &g, n, &centre, &down);
+    if let Some(outer) = outer {
+        let wall = Wall {
+            centre,
+            axis,
+            across: v,
+            radius: outer,
+            depth: outer - radius + WALL_DEPTH_BELOW_BEVEL_MM,
+        };
+        wall_readings(&mut seq, &g, n, &wall);
+    }
     seq.push(Instr::Finish {
         apply: Apply::Tool {
             name: names::LASER_TOOL.into(),
@@ -223,6 +251,87 @@ pub(super) fn laser_tool(n: &SequenceNominal) -> Result<Sequence, SequenceError>
     });
     seq.say("laser-tool: done");
     Ok(seq)
+}
+
+/// The reading sweep's levels about the stand-off, mm: a work object's readings land
+/// within a few mm of the stand-off (its placement and the sensor's mount), and 2 mm
+/// steps follow the linearity curve's shortest wave (a quarter of the 40 mm range).
+const SWEEP_STEPS_MM: [f64; 7] = [-6.0, -4.0, -2.0, 0.0, 2.0, 4.0, 6.0];
+
+/// A stationary reading at the current target: reports on, settle, `MEASURE face i`.
+fn still_measure(seq: &mut Sequence, face: u8, i: usize, settle_s: f64) {
+    seq.push(Instr::Report(true));
+    seq.push(Instr::Wait { seconds: settle_s });
+    seq.push(Instr::PoseNow);
+    seq.request_then(format!("MEASURE {face} {i}"), "[");
+    seq.push(Instr::Report(false));
+}
+
+/// laser-tool's reading sweep (`MEASURE 2 k`): upright over the centre of the top face,
+/// the flange stepped along the beam through [`SWEEP_STEPS_MM`], a reading standing
+/// still at each level.
+fn reading_sweep(seq: &mut Sequence, g: &LaserGeom, n: &SequenceNominal, top: &Vec3, r: &Rot) {
+    seq.say("laser-tool: reading sweep over the top face");
+    for (k, step) in SWEEP_STEPS_MM.iter().enumerate() {
+        let at = flange_for_spot(top, g.standoff + step, r, &g.origin, &g.dir);
+        let t = seq.constant(&format!("pL{}", k + 1), arr(&at), quat(r));
+        seq.move_l(Place::at(&t), n.motion.transfer_speed_mm_s);
+        still_measure(seq, 2, k + 1, n.motion.settle_s);
+    }
+}
+
+/// How far below the foot of the bevel the wall readings sit, mm: clear of the bevel's
+/// edge by several spot sizes, on the flat wall.
+const WALL_DEPTH_BELOW_BEVEL_MM: f64 = 8.0;
+/// The wall readings' beam dips this far below the horizontal, degrees: it keeps the
+/// sensor and flange above the table, and the radial distance sees `cos` of it.
+const WALL_BEAM_DIP_DEG: f64 = 15.0;
+/// The flange climbs this far above the wall readings' approach to pass over the
+/// calibrator from one side to the other, mm.
+const WALL_PASS_HEIGHT_MM: f64 = 90.0;
+
+/// The calibrator's outer wall, as laser-tool's closing readings see it.
+struct Wall {
+    /// Centre of the top face, B.
+    centre: Vec3,
+    /// The axis (up), B.
+    axis: Vec3,
+    /// The horizontal direction of the two readings (they face each other along it).
+    across: Vec3,
+    /// The wall's radius (micrometer), mm.
+    radius: f64,
+    /// Depth of the readings below the top face, mm.
+    depth: f64,
+}
+
+/// laser-tool's two closing readings on the calibrator's outer wall, from opposite sides
+/// (`MEASURE 1 1`, `MEASURE 1 2`), standing still as three-plane's are. The second is
+/// the first turned 180° about the calibrator's axis and rolled 180° about the beam: the
+/// pair cancels the axis' position error and the tool's error across the beam, and
+/// leaves the error along it.
+fn wall_readings(seq: &mut Sequence, g: &LaserGeom, n: &SequenceNominal, w: &Wall) {
+    let dip = WALL_BEAM_DIP_DEG.to_radians();
+    let first = aim(g, &(-w.across * dip.cos() - w.axis * dip.sin()));
+    let half_turn = |a: &Vec3| Rot::from_axis_angle(&nalgebra::Unit::new_normalize(*a), PI);
+    let second = half_turn(&w.axis) * first * half_turn(&g.dir);
+    let lift = w.axis * WALL_PASS_HEIGHT_MM;
+    for (k, (side, r)) in [(1.0, first), (-1.0, second)].into_iter().enumerate() {
+        let i = k + 1;
+        let beam = r * g.dir;
+        let spot = w.centre - w.axis * w.depth + w.across * (side * w.radius);
+        let at = flange_for_spot(&spot, g.standoff, &r, &g.origin, &g.dir);
+        let back = at - beam * n.motion.clearance_mm;
+        seq.say(format!("laser-tool: outer wall, side {i} of 2"));
+        let t = seq.constant(&format!("pW{i}"), arr(&at), quat(&r));
+        let off = seq.constant(&format!("pW{i}o"), arr(&back), quat(&r));
+        let over = seq.constant(&format!("pW{i}h"), arr(&(back + lift)), quat(&r));
+        seq.move_l(Place::at(&over), n.motion.transfer_speed_mm_s);
+        seq.move_l(Place::at(&off), n.motion.transfer_speed_mm_s);
+        seq.move_l(Place::at(&t), n.motion.transfer_speed_mm_s);
+        still_measure(seq, 1, i, n.motion.settle_s);
+        seq.move_l(Place::at(&off), n.motion.transfer_speed_mm_s);
+        seq.move_l(Place::at(&over), n.motion.transfer_speed_mm_s);
+    }
 }
 
 /// three-plane: the nominal frame and points go to cellcal, then each point is measured
@@ -297,13 +406,7 @@ pub(super) fn three_plane(n: &SequenceNominal) -> Result<Sequence, SequenceError
         }
         previous_face = Some(face);
         seq.move_l(Place::at(&t), n.motion.transfer_speed_mm_s);
-        seq.push(Instr::Report(true));
-        seq.push(Instr::Wait {
-            seconds: n.motion.settle_s,
-        });
-        seq.push(Instr::PoseNow);
-        seq.request_then(format!("MEASURE {face} {i}"), "[");
-        seq.push(Instr::Report(false));
+        still_measure(&mut seq, face, i, n.motion.settle_s);
         if last {
             seq.move_l(Place::offs(&t, off), n.motion.transfer_speed_mm_s);
         }
@@ -482,11 +585,15 @@ mod tests {
         let seq = build(Procedure::LaserTool, &n).expect("builds");
         let g = laser_geom(&n).expect("geom");
         let centre = Vec3::from(n.cylinder.centre);
+        let (r_in, half) = (n.cylinder.inner_radius_mm, n.motion.scan_half_length_mm);
         let mut scans = 0;
         for (name, def) in &seq.targets {
             let TargetDef::Const { trans, rot: q } = def else {
                 continue;
             };
+            if name.starts_with("pW") || name.starts_with("pL") {
+                continue;
+            }
             let r = crate::geometry::rot_from_abb(*q).expect("unit");
             // Where the beam crosses the top face's plane.
             let o = Vec3::from(*trans) + r * g.origin;
@@ -495,15 +602,77 @@ mod tests {
             let spot = o + d * s;
             let radial = ((spot - centre).xy()).norm();
             if name.ends_with('a') {
-                assert!((radial - 14.0).abs() < 0.5, "{name}: {radial}");
+                assert!((radial - (r_in - half)).abs() < 0.5, "{name}: {radial}");
                 scans += 1;
             } else {
-                assert!((radial - 26.0).abs() < 0.5, "{name}: {radial}");
+                assert!((radial - (r_in + half)).abs() < 0.5, "{name}: {radial}");
             }
             // Inside the CD33-85's 65–105 mm with at least 3 mm to spare.
             assert!((68.0..102.0).contains(&s), "{name}: reading {s}");
         }
         assert_eq!(scans, (2 + STATION_AZIMUTHS_DEG.len()) * SCANS_PER_STATION);
+    }
+
+    #[test]
+    fn laser_tool_wall_readings_face_each_other_across_the_axis() {
+        let n = SequenceNominal::default();
+        let seq = build(Procedure::LaserTool, &n).expect("builds");
+        let g = laser_geom(&n).expect("geom");
+        let centre = Vec3::from(n.cylinder.centre);
+        let outer = n.cylinder.outer_radius_mm.expect("the default has a wall");
+        let reading = |name: &str| {
+            let Some(TargetDef::Const { trans, rot: q }) = seq.targets.get(name) else {
+                panic!("{name} missing");
+            };
+            let r = crate::geometry::rot_from_abb(*q).expect("unit");
+            let beam = r * g.dir;
+            let spot = Vec3::from(*trans) + r * (g.origin + g.dir * g.standoff);
+            (spot, beam, r)
+        };
+        let (s1, b1, r1) = reading("pW1");
+        let (s2, b2, r2) = reading("pW2");
+        for (s, b) in [(s1, b1), (s2, b2)] {
+            let radial = (s - centre).xy();
+            assert!(
+                (radial.norm() - outer).abs() < 1e-6,
+                "on the wall: {radial:?}"
+            );
+            let depth = centre.z - s.z;
+            assert!((depth - (outer - n.cylinder.inner_radius_mm + 8.0)).abs() < 1e-6);
+            let facing = -b.xy().dot(&radial.normalize());
+            assert!(
+                (facing - 15f64.to_radians().cos()).abs() < 1e-6,
+                "aimed at the axis"
+            );
+            assert!(b.z < 0.0, "dipping");
+        }
+        assert!(
+            ((s1 - centre).xy() + (s2 - centre).xy()).norm() < 1e-6,
+            "opposite"
+        );
+        // The second is rolled 180° about the beam: the flange's x turns the other way
+        // about the axis than a plain half turn would put it.
+        let half_turn = Rot::from_axis_angle(&Vec3::z_axis(), PI);
+        let plain = half_turn * r1;
+        assert!((plain * Vec3::x() + r2 * Vec3::x()).xy().norm() < 1e-6);
+        // The sweep: upright over the top centre, reading the stand-off plus each step.
+        for (k, step) in SWEEP_STEPS_MM.iter().enumerate() {
+            let (spot, beam, _) = reading(&format!("pL{}", k + 1));
+            let o = spot - beam * g.standoff;
+            let hit = o + beam * ((o.z - centre.z) / -beam.z);
+            assert!((hit - centre).norm() < 1e-6, "on the top centre");
+            let reads = (hit - o).norm();
+            assert!((reads - (g.standoff + step)).abs() < 1e-6, "reads {reads}");
+        }
+        let mut m = n.clone();
+        m.cylinder.outer_radius_mm = Some(m.cylinder.inner_radius_mm);
+        assert!(
+            build(Procedure::LaserTool, &m).is_err(),
+            "wall inside the bevel"
+        );
+        m.cylinder.outer_radius_mm = None;
+        let without = build(Procedure::LaserTool, &m).expect("builds");
+        assert!(!without.targets.contains_key("pW1"));
     }
 
     /// Per blisk line (target pairs `pBja`/`pBjb`): the spot's radius on the nominal top

@@ -38,6 +38,12 @@ pub struct CylinderNominal {
     pub axis: [f64; 3],
     /// Radius of the inner round face (where the 45° bevel starts), mm.
     pub inner_radius_mm: f64,
+    /// Radius of the outer wall below the bevel, as measured with a micrometer, mm. When
+    /// given, laser-tool ends with two readings on the wall from opposite sides: their
+    /// distance from the axis against this radius sets the tool point along the beam,
+    /// the sensor's linearity at the stand-off included.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub outer_radius_mm: Option<f64>,
 }
 
 /// A point to probe on a face of the box, with the face's outward normal.
@@ -196,7 +202,7 @@ impl Default for MotionNominal {
             transfer_speed_mm_s: 500.0,
             scan_speed_mm_s: 60.0,
             laser_tool_scan_speed_mm_s: default_laser_tool_scan_speed(),
-            scan_half_length_mm: 6.0,
+            scan_half_length_mm: 7.5,
             loop_speed_mm_s: 400.0,
             loop_radius_mm: 15.0,
             loop_height_mm: 30.0,
@@ -227,6 +233,7 @@ impl Default for SequenceNominal {
                 centre: [800.0, -200.0, 300.0],
                 axis: [0.0, 0.0, 1.0],
                 inner_radius_mm: 20.0,
+                outer_radius_mm: Some(25.0),
             },
             box_: BoxNominal {
                 frame: PoseNominal {

@@ -224,12 +224,13 @@ pub fn sequence_nominal(n: &Nominal, motion: MotionNominal) -> SequenceNominal {
         laser: LaserNominal {
             origin_e: arr(&n.laser_mount.origin_e),
             dir_e: arr(&n.laser_mount.dir_e),
-            standoff_mm: 85.0,
+            standoff_mm: LASER_STANDOFF_MM,
         },
         cylinder: CylinderNominal {
             centre: arr(&n.cylinder.top_centre()),
             axis: arr(&n.cylinder.frame.transform_vector(&Vec3::z())),
             inner_radius_mm: n.cylinder.inner_radius,
+            outer_radius_mm: Some(n.cylinder.outer_radius()),
         },
         box_: BoxNominal {
             frame: pose(&n.ingot.frame),
@@ -636,7 +637,8 @@ impl Cell<'_> {
             (Some(a), None) => self.robot.now() - a,
             _ => 0.0,
         };
-        let (pos_err, ang_err) = score(p, &self.truth, &outcome.results);
+        let tool_point = self.laser.tool_point_e(LASER_STANDOFF_MM);
+        let (pos_err, ang_err) = score(p, &self.truth, &tool_point, &outcome.results);
         Ok(ProcedureReport {
             name: p.as_str().into(),
             ok: outcome.applied && pos_err.is_some(),
@@ -650,7 +652,7 @@ impl Cell<'_> {
             },
             quality: outcome.results.get("quality").cloned(),
             crossing_error_mm: crossing_error(p, &self.truth, &outcome.results),
-            position_error_vec_mm: error_vector(p, &self.truth, &outcome.results),
+            position_error_vec_mm: error_vector(p, &self.truth, &tool_point, &outcome.results),
             loop_speed_mm_s: nominal.motion.loop_speed_mm_s,
             results: outcome.results.clone(),
         })
@@ -734,17 +736,19 @@ async fn wait_for(done: impl Fn() -> bool, what: &str) -> Result<(), CellError> 
     Ok(())
 }
 
-/// result − truth of the main translation, mm.
+/// The stand-off of the virtual cell's laser tool, mm.
+const LASER_STANDOFF_MM: f64 = 85.0;
+
+/// result − truth of the main translation, mm. `tool_point` is the laser's true tool
+/// point for the stand-off ([`LaserModel::tool_point_e`]).
 fn error_vector(
     p: Procedure,
     truth: &Truth,
+    tool_point: &Vec3,
     results: &std::collections::BTreeMap<String, String>,
 ) -> Option<[f64; 3]> {
     let (key, want) = match p {
-        Procedure::LaserTool => (
-            "tframe_trans",
-            truth.laser_mount.origin_e + truth.laser_mount.dir_e * 85.0,
-        ),
+        Procedure::LaserTool => ("tframe_trans", *tool_point),
         Procedure::ThreePlane => ("uframe_trans", truth.ingot.frame.trans),
         Procedure::Blisk => ("uframe_trans", truth.blisk.inner_circle_centre()),
         Procedure::UshapeTool => ("tframe_trans", truth.rod_tcp()),
@@ -776,6 +780,7 @@ fn crossing_error(
 fn score(
     p: Procedure,
     truth: &Truth,
+    tool_point: &Vec3,
     results: &std::collections::BTreeMap<String, String>,
 ) -> (Option<f64>, Option<f64>) {
     let get_pos = |k: &str| results.get(k).and_then(|s| parse_pos(s));
@@ -787,14 +792,10 @@ fn score(
     };
     let ang = |z: Option<Vec3>, want: Vec3| z.map(|z| angle_between_vectors_deg(&z, &want));
     match p {
-        Procedure::LaserTool => {
-            let m = &truth.laser_mount;
-            let want = m.origin_e + m.dir_e * 85.0;
-            (
-                get_pos("tframe_trans").map(|v| (v - want).norm()),
-                ang(get_z("tframe_rot"), m.dir_e),
-            )
-        }
+        Procedure::LaserTool => (
+            get_pos("tframe_trans").map(|v| (v - tool_point).norm()),
+            ang(get_z("tframe_rot"), truth.laser_mount.dir_e),
+        ),
         Procedure::ThreePlane => {
             let f = &truth.ingot.frame;
             let angle = results

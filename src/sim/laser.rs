@@ -292,6 +292,18 @@ impl LaserModel {
         &self.linearity
     }
 
+    /// The true tool point (E) for a reading: the point on the real beam where this
+    /// sensor, its linearity error included, reads `reading_mm` (`d + lin(d) = L`).
+    /// That is where a laser tooldata must put its TCP for readings to mean what they
+    /// say, and what laser-tool is scored against.
+    pub fn tool_point_e(&self, reading_mm: f64) -> Vec3 {
+        let mut d = reading_mm;
+        for _ in 0..8 {
+            d = reading_mm - self.linearity.error_mm(d);
+        }
+        self.mount.origin_e + self.mount.dir_e * d
+    }
+
     /// The noise-free distance along the central ray to the first surface, mm (whatever
     /// the range or angle): the geometric truth the tests compare with.
     pub fn ideal_distance(&self, flange_actual: &Pose, scene: &Scene) -> Option<f64> {

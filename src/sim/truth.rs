@@ -139,6 +139,17 @@ pub const UTOOL_BEAM_OFFSET_MM: f64 = 0.040;
 /// The ingot's manufacturing tolerance (4.3.2.3), mm.
 pub const INGOT_TOLERANCE_MM: f64 = 0.02;
 
+/// The error of the calibrator's outer radius as the nominal gives it (an outside
+/// micrometer's ±2 µm on the diameter, halved), mm.
+pub const CALIBRATOR_RADIUS_TOLERANCE_MM: f64 = 0.001;
+
+/// How far the real calibrator's radius is from the micrometer's figure: drawn from its
+/// own stream, so that the cell's other draws stay what they were.
+fn micrometer_error(seed: u64) -> f64 {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x3a1c_0b2e);
+    rng.gen_range(-1.0..1.0) * CALIBRATOR_RADIUS_TOLERANCE_MM
+}
+
 impl Truth {
     /// Draws the nominal cell and its real counterpart from `seed`.
     pub fn draw(seed: u64) -> (Truth, Nominal) {
@@ -150,6 +161,7 @@ impl Truth {
             laser_mount: perturb_laser(&nominal.laser_mount, &mut rng),
             cylinder: BevelledCylinder {
                 frame: perturb_standing(&nominal.cylinder.frame, 1.0, 3.0, 1.0, &mut rng),
+                inner_radius: nominal.cylinder.inner_radius + micrometer_error(seed),
                 ..nominal.cylinder
             },
             ingot: perturb_ingot(&nominal.ingot, &mut rng),

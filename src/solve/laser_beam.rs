@@ -29,6 +29,7 @@
 
 use crate::geometry::{angle_between_deg, rot_with_z_along, Pose, Rot, Vec3};
 use crate::solve::fourpoint::{self, FourPointConfig, FourPointError};
+use crate::solve::laser_linearity::ReadingCorrection;
 
 /// One station: an orientation, the reading held while scanning, and the centre of the
 /// circle of flange positions where the beam met the edge.
@@ -135,12 +136,20 @@ pub struct LaserTool {
     pub mean_error_mm: f64,
     /// Largest of `station_error_mm`.
     pub max_error_mm: f64,
+    /// The sensor's reading error round the stand-off, when a sweep measured it
+    /// ([`crate::solve::laser_linearity`]); readings are corrected by it.
+    pub reading_correction: Option<ReadingCorrection>,
 }
 
 impl LaserTool {
-    /// The beam's point for `reading_mm`, in E.
+    /// The beam's point for `reading_mm`, in E (the reading corrected, when the tool has
+    /// a correction).
     pub fn point_in_flange(&self, reading_mm: f64) -> Vec3 {
-        self.origin_e + self.dir_e * reading_mm
+        let reading = self
+            .reading_correction
+            .as_ref()
+            .map_or(reading_mm, |c| c.corrected(reading_mm));
+        self.origin_e + self.dir_e * reading
     }
 
     /// The base-frame point a reading hits: `p_B = p_E + R_E (o + L d)` (the corrected
@@ -192,6 +201,7 @@ pub fn solve_laser_tool(
         station_error_mm: fp.per_pose_error_mm.clone(),
         mean_error_mm: fp.mean_error_mm,
         max_error_mm: fp.max_error_mm,
+        reading_correction: None,
     })
 }
 

@@ -7,6 +7,8 @@ pub mod circle;
 pub mod edge;
 pub mod fourpoint;
 pub mod laser_beam;
+pub mod laser_linearity;
+pub mod laser_wall;
 pub mod lines;
 pub mod plane;
 pub mod planner;
