@@ -973,6 +973,23 @@ mod tests {
     }
 
     #[test]
+    fn the_reading_correction_comes_back_from_the_record() {
+        let nodes = vec![(79.7, -0.012), (85.0, 0.0), (90.3, 0.009)];
+        let stored = json!({ "solve": { "reading_correction": nodes } });
+        let c = reading_correction_from(&stored).expect("stored nodes");
+        assert_eq!(c.nodes(), &nodes[..]);
+        assert!((c.corrected(90.3) - (90.3 - 0.009)).abs() < 1e-12);
+        for bad in [
+            json!({ "solve": {} }),
+            json!({ "solve": { "reading_correction": null } }),
+            json!({ "solve": { "reading_correction": [[85.0, 0.0]] } }),
+            json!({ "solve": { "reading_correction": [[86.0, 0.0], [85.0, "x"]] } }),
+        ] {
+            assert!(reading_correction_from(&bad).is_none(), "{bad}");
+        }
+    }
+
+    #[test]
     fn wall_readings_need_the_radius_first_and_faces_one_and_two_only() {
         let config = ProcedureConfig::default();
         let (track, laser, _) = jittered_scan();
