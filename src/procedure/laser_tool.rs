@@ -32,11 +32,9 @@ use crate::protocol::request::{Nominal, Step};
 use crate::rapid::literal::{format_orient, format_pos};
 use crate::record::Quality;
 use crate::solve::circle::{fit_circle, Circle3};
-use crate::solve::laser_beam::{self, LaserBeamConfig};
-use crate::solve::laser_linearity::{
-    sweep_correction, ReadingCorrection, SweepConfig, SweepFit, SweepReading,
-};
-use crate::solve::laser_wall::{shift_along_beam, WallConfig, WallFit, WallGeometry, WallReading};
+use crate::solve::laser_beam::{self, LaserBeamConfig, StandingReading};
+use crate::solve::laser_linearity::{sweep_correction, ReadingCorrection, SweepConfig, SweepFit};
+use crate::solve::laser_wall::{shift_along_beam, WallConfig, WallFit, WallGeometry};
 use crate::time::{from_ms, Nanos};
 use serde_json::{json, Value};
 use std::collections::BTreeMap;
@@ -102,8 +100,8 @@ pub struct LaserToolRun {
     stations: Vec<Station>,
     /// The calibrator's outer wall radius (`NOM RADIUS`), mm.
     wall_radius_mm: Option<f64>,
-    walls: Vec<WallReading>,
-    sweep: Vec<SweepReading>,
+    walls: Vec<StandingReading>,
+    sweep: Vec<StandingReading>,
 }
 
 impl LaserToolRun {
@@ -783,16 +781,14 @@ impl Procedure for LaserToolRun {
             index,
             "stationary reading"
         );
+        let reading = StandingReading {
+            flange: still.flange,
+            reading_mm: still.mean,
+        };
         if face == WALL_FACE {
-            self.walls.push(WallReading {
-                flange: still.flange,
-                reading_mm: still.mean,
-            });
+            self.walls.push(reading);
         } else {
-            self.sweep.push(SweepReading {
-                flange: still.flange,
-                reading_mm: still.mean,
-            });
+            self.sweep.push(reading);
         }
         Ok(format_pos(&still.flange.trans))
     }
@@ -829,17 +825,17 @@ impl Procedure for LaserToolRun {
                 })
             })
             .collect();
-        let walls: Vec<Value> = self
-            .walls
-            .iter()
-            .map(|w| json!({ "flange": jv(&w.flange.trans), "reading_mm": w.reading_mm }))
-            .collect();
+        let standing = |rs: &[StandingReading]| -> Vec<Value> {
+            rs.iter()
+                .map(|r| json!({ "flange": jv(&r.flange.trans), "reading_mm": r.reading_mm }))
+                .collect()
+        };
         json!({
             "standoff_mm": self.standoff_mm,
             "stations": stations,
             "wall_radius_mm": self.wall_radius_mm,
-            "walls": walls,
-            "sweep": self.sweep.iter().map(|w| json!({ "flange": jv(&w.flange.trans), "reading_mm": w.reading_mm })).collect::<Vec<_>>(),
+            "walls": standing(&self.walls),
+            "sweep": standing(&self.sweep),
         })
     }
 }

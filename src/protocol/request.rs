@@ -128,7 +128,8 @@ pub enum Nominal {
         /// Position, mm.
         pos: [f64; 3],
     },
-    /// `NOM RADIUS mm`: the rod calibrator's radius.
+    /// `NOM RADIUS mm`: the rod calibrator's radius (ushape-tool), the bevelled
+    /// calibrator's outer wall radius (laser-tool), the nominal inner radius (blisk).
     Radius(f64),
     /// `NOM STANDOFF mm`: the laser reading at the tool point.
     Standoff(f64),

@@ -141,6 +141,17 @@ pub struct LaserTool {
     pub reading_correction: Option<ReadingCorrection>,
 }
 
+/// A reading taken standing still, with the flange pose it was taken at: what the wall
+/// readings ([`crate::solve::laser_wall`]) and the reading sweep
+/// ([`crate::solve::laser_linearity`]) are made of.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct StandingReading {
+    /// The flange pose (B) while the sensor read.
+    pub flange: Pose,
+    /// The mean reading, mm.
+    pub reading_mm: f64,
+}
+
 impl LaserTool {
     /// The beam's point for `reading_mm`, in E (the reading corrected, when the tool has
     /// a correction).

@@ -17,17 +17,12 @@
 //! that is about 7 µm per node, against the up-to-20 µm it removes. Pure: no I/O, no
 //! clock.
 
-use crate::geometry::{Pose, Vec3};
+use crate::geometry::Vec3;
+use crate::solve::laser_beam::StandingReading;
 use serde::{Deserialize, Serialize};
 
 /// One stationary reading of the sweep.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct SweepReading {
-    /// The flange pose (B) while the sensor read.
-    pub flange: Pose,
-    /// The mean reading, mm.
-    pub reading_mm: f64,
-}
+pub type SweepReading = StandingReading;
 
 /// Limits of the sweep solve.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -329,7 +324,7 @@ fn straight_slope(nodes: &[(f64, f64)]) -> f64 {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::geometry::{rot_from_euler_zyx_deg, Rot};
+    use crate::geometry::{rot_from_euler_zyx_deg, Pose, Rot};
     use proptest::prelude::*;
 
     /// A sensor whose reading is `d + err(d)` over a face at z = 300, the beam tilted

@@ -14,17 +14,11 @@
 //! The result is the shift `e` to add along the beam: where the sensor, linearity
 //! included, reads the stand-off. Pure: no I/O, no clock.
 
-use crate::geometry::{Pose, Vec3};
-use crate::solve::laser_beam::LaserTool;
+use crate::geometry::Vec3;
+use crate::solve::laser_beam::{LaserTool, StandingReading};
 
 /// One stationary reading on the wall.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct WallReading {
-    /// The flange pose (B) while the sensor read.
-    pub flange: Pose,
-    /// The mean reading, mm.
-    pub reading_mm: f64,
-}
+pub type WallReading = StandingReading;
 
 /// The wall: a circular cylinder about `axis_b` through `centre_b`.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -217,7 +211,7 @@ impl LaserTool {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::geometry::{rot_with_z_along, Rot};
+    use crate::geometry::{rot_with_z_along, Pose, Rot};
 
     fn tool(origin_e: Vec3) -> LaserTool {
         LaserTool {
