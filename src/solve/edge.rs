@@ -9,8 +9,11 @@
 //! 2. **Runs**: valid samples separated by at most `max_gap_samples` missing ones.
 //! 3. **Stability**: each sample gets the RMS of a line fitted to its neighbourhood
 //!    (`stability_window` samples). A stretch of unstable samples longer than
-//!    `max_unstable_mm` of travel — the noisy side of Figure 29, the unstable tail of
-//!    Figures 42–43 — splits the run; short ones (a corner, a spike) do not.
+//!    `max_unstable_mm` of travel — the noisy side of Figure 29 — splits the run; short
+//!    ones between stable pieces (a corner, a spike) do not. An unstable stretch that
+//!    begins or ends a run (the unstable tail of Figures 42–43) is dropped whatever its
+//!    length: nothing stable lies beyond it to bridge to. A local fit that is not finite
+//!    (readings so large their squares overflow) counts as unstable.
 //!    The **first** stable run with at least two segments' worth of samples is used.
 //! 4. **Two segments**: every breakpoint is tried, each side fitted by a straight line,
 //!    in O(1) per breakpoint from prefix sums (O(n) for the scan).
@@ -23,7 +26,15 @@
 //!    fitted radius, not the centre.
 //!
 //! The edge's 1σ in `s` comes from the two lines' covariances at the intersection.
-//! A scan without a significant change of slope is refused. Pure: no I/O, no clock.
+//! A scan without a significant change of slope is refused, and so is one whose run
+//! spans more than [`NUMERIC_RANGE_MM`] or whose result would not be finite
+//! ([`EdgeError::Numerical`]). Pure: no I/O, no clock.
+
+/// Largest span (mm) of travel or of readings within the run that is fitted. The O(1)
+/// line fits difference running sums of squares; their rounding, about
+/// `f64::EPSILON · span²` = 2e-6 mm² at 1e5 mm, must stay far below the laser's noise
+/// (0.01 mm → 1e-4 mm²). No laser scan spans 100 m.
+pub const NUMERIC_RANGE_MM: f64 = 1e5;
 
 /// How the edge is looked for.
 #[derive(Debug, Clone, PartialEq)]
@@ -122,6 +133,19 @@ pub enum EdgeError {
         /// Last sample of the run.
         last: usize,
     },
+    /// The scan's numbers are out of the fit's numerical range: the run's travel or
+    /// readings span more than [`NUMERIC_RANGE_MM`], or a result is not finite.
+    #[error("numerically out of range: {what} is {value:e} in samples {first}..={last}")]
+    Numerical {
+        /// What is out of range (`"reading span"`, `"travel span"`, or a result field).
+        what: &'static str,
+        /// Its value.
+        value: f64,
+        /// First sample of the run.
+        first: usize,
+        /// Last sample of the run.
+        last: usize,
+    },
     /// The fitted lines meet outside the run they were fitted to.
     #[error("the fitted lines meet at s = {edge_s:.3}, outside the run {from:.3}..{to:.3}")]
     EdgeOutsideRun {
@@ -179,10 +203,56 @@ pub fn detect_edge(
     let xs: Vec<f64> = run.iter().map(|&i| s[i]).collect();
     let ys: Vec<f64> = run.iter().map(|&i| reading[i].unwrap_or(0.0)).collect();
     let (first, last) = (run[0], run[run.len() - 1]);
+    let out_of_range = |what, value| EdgeError::Numerical {
+        what,
+        value,
+        first,
+        last,
+    };
+    for (what, values) in [("travel span", &xs), ("reading span", &ys)] {
+        let span = span(values);
+        if !(span <= NUMERIC_RANGE_MM) {
+            return Err(out_of_range(what, span));
+        }
+    }
     let mut result = fit_two_segments(&xs, &ys, cfg, first, last)?;
     result.run = (first, last);
     result.n_valid = valid.len();
+    if let Some((what, value)) = first_non_finite(&result) {
+        return Err(out_of_range(what, value));
+    }
     Ok(result)
+}
+
+/// `max − min` of `values` (NaN or ∞ when they overflow).
+fn span(values: &[f64]) -> f64 {
+    let max = values.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+    let min = values.iter().copied().fold(f64::INFINITY, f64::min);
+    max - min
+}
+
+/// The first result field that is not finite, with its value.
+fn first_non_finite(e: &EdgeResult) -> Option<(&'static str, f64)> {
+    [
+        ("edge_s", e.edge_s),
+        ("edge_reading", e.edge_reading),
+        ("sigma_s", e.sigma_s),
+        ("slopes[0]", e.slopes[0]),
+        ("slopes[1]", e.slopes[1]),
+        ("rms_mm[0]", e.rms_mm[0]),
+        ("rms_mm[1]", e.rms_mm[1]),
+    ]
+    .into_iter()
+    .find(|(_, v)| !v.is_finite())
+}
+
+/// `v` clamped at 0 from below, NaN kept (`f64::max` would turn NaN into 0).
+fn non_negative(v: f64) -> f64 {
+    if v < 0.0 {
+        0.0
+    } else {
+        v
+    }
 }
 
 fn check_config(cfg: &EdgeConfig) -> Result<(), EdgeError> {
@@ -265,7 +335,7 @@ impl LineStats {
 
     fn residual_var(&self) -> f64 {
         if self.n > 2 {
-            self.sse.max(0.0) / (self.n - 2) as f64
+            self.sse / (self.n - 2) as f64
         } else {
             0.0
         }
@@ -282,8 +352,28 @@ impl LineStats {
     }
 
     fn rms(&self) -> f64 {
-        (self.sse.max(0.0) / self.n as f64).sqrt()
+        (self.sse / self.n as f64).sqrt()
     }
+}
+
+/// RMS residual of the least-squares line through `(xs, ys)`, fitted directly about
+/// the means: a huge reading spoils only the windows that hold it, where running sums
+/// would carry its rounding into every later window. NaN or ∞ when the numbers overflow.
+fn local_fit_rms(xs: &[f64], ys: &[f64]) -> f64 {
+    let n = xs.len() as f64;
+    let (mx, my) = (xs.iter().sum::<f64>() / n, ys.iter().sum::<f64>() / n);
+    let (mut sxx, mut sxy) = (0.0, 0.0);
+    for (x, y) in xs.iter().zip(ys) {
+        sxx += (x - mx) * (x - mx);
+        sxy += (x - mx) * (y - my);
+    }
+    let slope = if sxx > 0.0 { sxy / sxx } else { 0.0 };
+    let sse: f64 = xs
+        .iter()
+        .zip(ys)
+        .map(|(x, y)| (y - my - slope * (x - mx)).powi(2))
+        .sum();
+    (sse / n).sqrt()
 }
 
 impl PrefixSums {
@@ -316,7 +406,7 @@ impl PrefixSums {
         LineStats {
             a: sy / n - slope * x_mean,
             b: slope,
-            sse: (syy - slope * sxy).max(0.0),
+            sse: non_negative(syy - slope * sxy),
             n: n as usize,
             x_mean,
             sxx,
@@ -356,28 +446,32 @@ fn split_at_gaps(valid: &[usize], max_gap: usize) -> Vec<&[usize]> {
 }
 
 /// Splits a run where an unstable stretch is longer than `max_unstable_mm`, dropping
-/// that stretch.
+/// that stretch; an unstable stretch at either end of the run is dropped whatever its
+/// length. A sample whose local fit is not finite is unstable.
 fn split_at_instability(
     s: &[f64],
     reading: &[Option<f64>],
     run: &[usize],
     cfg: &EdgeConfig,
 ) -> Vec<Vec<usize>> {
+    // Each window is fitted about its own means: no common offset, so one huge value
+    // cannot shift the others.
     let xs: Vec<f64> = run.iter().map(|&i| s[i]).collect();
-    let (x0, y0) = match (xs.first(), run.first().and_then(|&i| reading[i])) {
-        (Some(&x), Some(y)) => (x, y),
-        _ => return Vec::new(),
+    let Some(ys) = run
+        .iter()
+        .map(|&i| reading[i])
+        .collect::<Option<Vec<f64>>>()
+    else {
+        return Vec::new();
     };
-    let xc: Vec<f64> = xs.iter().map(|x| x - x0).collect();
-    let yc: Vec<f64> = run.iter().map(|&i| reading[i].unwrap_or(y0) - y0).collect();
-    let sums = PrefixSums::new(&xc, &yc);
     let half = cfg.stability_window / 2;
     let m = run.len();
     let unstable: Vec<bool> = (0..m)
         .map(|k| {
             let lo = k.saturating_sub(half);
             let hi = (k + half + 1).min(m);
-            hi - lo >= 3 && sums.line(lo, hi).rms() > cfg.stable_rms_mm
+            let rms = local_fit_rms(&xs[lo..hi], &ys[lo..hi]);
+            hi - lo >= 3 && !(rms <= cfg.stable_rms_mm)
         })
         .collect();
     let mut pieces = Vec::new();
@@ -393,10 +487,11 @@ fn split_at_instability(
         while k < m && unstable[k] {
             k += 1;
         }
-        let extent = (xc[k - 1] - xc[start]).abs();
+        let at_an_end = current.is_empty() || k == m;
+        let extent = (xs[k - 1] - xs[start]).abs();
         if extent > cfg.max_unstable_mm {
             pieces.push(std::mem::take(&mut current));
-        } else {
+        } else if !at_an_end {
             current.extend_from_slice(&run[start..k]);
         }
     }
@@ -523,15 +618,11 @@ fn later_corner(
     Some(end)
 }
 
-/// Whether the first segment `0..k` is not straight (RMS above `stable_rms_mm`) and
-/// bends significantly itself (the same test as the edge's), leaving out the blur of the corner at `k`; if so, the end of the run before
-/// that blur, so that the corner at `k` and what follows it are dropped.
+/// Whether the first segment `0..k`, leaving out the blur of the corner at `k`, is not
+/// straight (RMS above `stable_rms_mm`) and bends significantly itself (the same test
+/// as the edge's); if so, the end of the run before that blur, so that the corner at
+/// `k` and what follows it are dropped.
 fn earlier_corner(sums: &PrefixSums, xc: &[f64], k: usize, cfg: &EdgeConfig) -> Option<usize> {
-    // Only a first line that is plainly not straight is searched: a straight face's
-    // residual is the laser noise, far below the stability limit.
-    if sums.line(0, k).rms() <= cfg.stable_rms_mm {
-        return None;
-    }
     let min_seg = cfg.min_segment_samples;
     let corner = *xc.get(k)?;
     let end = (0..k)
@@ -539,6 +630,12 @@ fn earlier_corner(sums: &PrefixSums, xc: &[f64], k: usize, cfg: &EdgeConfig) -> 
         .find(|&i| (corner - xc[i]).abs() >= 2.0 * cfg.corner_exclusion_mm)?
         + 1;
     if end < 2 * min_seg + 1 {
+        return None;
+    }
+    // Only a first line that is plainly not straight is searched: a straight face's
+    // residual is the laser noise, far below the stability limit. The corner's blur is
+    // not part of that line (on a steep face it alone lifts the RMS above the limit).
+    if sums.line(0, end).rms() <= cfg.stable_rms_mm {
         return None;
     }
     let j = best_split(sums, 0, end, min_seg);
@@ -814,6 +911,140 @@ mod tests {
         ));
     }
 
+    /// Parses a `s,reading` example (comments, header, an empty reading = none).
+    fn example(text: &str) -> (Vec<f64>, Vec<Option<f64>>) {
+        text.lines()
+            .filter(|l| !l.starts_with('#') && !l.starts_with('s') && !l.trim().is_empty())
+            .map(|l| {
+                let (s, r) = l.split_once(',').unwrap();
+                (
+                    s.parse::<f64>().unwrap(),
+                    r.trim().parse::<f64>().ok().filter(|v| v.is_finite()),
+                )
+            })
+            .unzip()
+    }
+
+    #[test]
+    fn the_blisk_example_fits_no_tail() {
+        let (s, r) = example(include_str!("../../docs/examples/edge_blisk.csv"));
+        let e = detect_edge(&s, &r, &blisk_cfg()).unwrap();
+        assert!((e.edge_s - 7.0).abs() < 0.01, "{e:?}");
+        assert!(
+            e.rms_mm[1] < 0.05,
+            "the flat's line fits tail readings: {e:?}"
+        );
+    }
+
+    #[test]
+    fn a_short_flat_after_a_steep_face_keeps_its_edge() {
+        // The blur of the corner after a 15 mm/mm face lifted the face line's RMS above
+        // the stability limit, and a 5-sample piece of the face was taken for the edge.
+        for end in [8.5, 8.96, 9.5, 10.0, 12.0] {
+            let (s, r) = scan(2.0, end, 0.01, 3, blisk);
+            let e = detect_edge(&s, &r, &blisk_cfg()).unwrap();
+            assert!((e.edge_s - 7.0).abs() < 0.01, "end {end}: {e:?}");
+        }
+    }
+
+    #[test]
+    fn a_short_unstable_tail_is_dropped() {
+        // The tail (±3 mm) starts at 9 mm and the scan ends at 10.9 mm: shorter than
+        // `max_unstable_mm`, but nothing stable follows it.
+        let mut rng = ChaCha8Rng::seed_from_u64(7);
+        let (s, mut r) = scan(2.0, 10.9, 0.01, 3, blisk);
+        for (x, v) in s.iter().zip(r.iter_mut()) {
+            if *x >= 9.0 {
+                *v = Some(65.0 + rng.gen_range(-3.0..3.0));
+            }
+        }
+        let e = detect_edge(&s, &r, &blisk_cfg()).unwrap();
+        assert!((e.edge_reading - 65.0).abs() < 0.02, "{e:?}");
+        assert!(e.rms_mm[1] < 0.05 && s[e.run.1] < 9.0, "{e:?}");
+        // The same at the start of a run: a short unstable head is not fitted either.
+        let (s, mut r) = scan(8.0, 16.0, 0.01, 3, cylinder);
+        for (x, v) in s.iter().zip(r.iter_mut()) {
+            if *x < 9.0 {
+                *v = Some(85.0 + rng.gen_range(-3.0..3.0));
+            }
+        }
+        let e = detect_edge(&s, &r, &EdgeConfig::default()).unwrap();
+        assert!(e.rms_mm[0] < 0.02 && s[e.run.0] > 9.0, "{e:?}");
+    }
+
+    /// Flat to s = 1.5, then slope 1, with four readings at ±1e200…1e308 (the audit's
+    /// `repro_edge_null.csv`).
+    fn overflowing_scan() -> (Vec<f64>, Vec<Option<f64>>) {
+        let s: Vec<f64> = (0..30).map(|i| i as f64 * 0.1).collect();
+        let r = s
+            .iter()
+            .enumerate()
+            .map(|(i, &x)| {
+                Some(match i {
+                    6 => 1e200,
+                    11 | 21 => 1e308,
+                    25 => -1e308,
+                    _ => 85.0 + (x - 1.5).max(0.0),
+                })
+            })
+            .collect();
+        (s, r)
+    }
+
+    #[test]
+    fn overflowing_readings_are_refused_not_answered() {
+        let (s, r) = overflowing_scan();
+        let out = detect_edge(&s, &r, &EdgeConfig::default());
+        assert!(matches!(out, Err(EdgeError::Numerical { .. })), "{out:?}");
+        let huge_span = [Some(0.0), Some(1e6), Some(0.0), Some(1e6)];
+        let (s, r) = overflowing_scan();
+        let mut r = r;
+        r[6..10].copy_from_slice(&huge_span);
+        r[11] = Some(85.0);
+        r[21] = Some(85.6);
+        r[25] = Some(86.0);
+        let out = detect_edge(&s, &r, &EdgeConfig::default());
+        assert!(
+            matches!(
+                out,
+                Err(EdgeError::Numerical {
+                    what: "reading span",
+                    ..
+                })
+            ),
+            "{out:?}"
+        );
+    }
+
+    #[test]
+    fn a_non_finite_local_fit_is_unstable() {
+        let s: Vec<f64> = (0..8).map(f64::from).collect();
+        let ys = [0.0, 1.0, 1e200, 0.0, 1.0, 0.0, 1e308, -1e308];
+        assert!(!local_fit_rms(&s[..3], &ys[..3]).is_finite());
+        assert!(!local_fit_rms(&s[5..], &ys[5..]).is_finite());
+        assert!(non_negative(f64::NAN).is_nan() && non_negative(-1.0) == 0.0);
+    }
+
+    /// Any finite number, with the extremes (huge, tiny, subnormal) drawn often.
+    fn any_finite() -> impl Strategy<Value = f64> {
+        prop_oneof![
+            any::<f64>().prop_filter("finite", |v| v.is_finite()),
+            prop_oneof![Just(1e300), Just(-1e300), Just(f64::MAX), Just(f64::MIN)],
+            prop_oneof![
+                Just(1e155),
+                Just(-1e200),
+                Just(f64::MIN_POSITIVE),
+                Just(5e-324)
+            ],
+            -1e3..1e3f64,
+        ]
+    }
+
+    fn assert_finite(e: &EdgeResult) -> Result<(), TestCaseError> {
+        prop_assert!(first_non_finite(e).is_none(), "{:?}", e);
+        Ok(())
+    }
+
     proptest! {
         #[test]
         fn no_panic_on_finite_input(
@@ -826,7 +1057,37 @@ mod tests {
             let r = &vals[..s.len()];
             let cfg = EdgeConfig { max_reading_mm: threshold, ..EdgeConfig::default() };
             if let Ok(e) = detect_edge(&s, r, &cfg) {
-                prop_assert!(e.edge_s.is_finite() && e.sigma_s.is_finite());
+                assert_finite(&e)?;
+            }
+        }
+
+        #[test]
+        fn no_panic_and_finite_results_on_extreme_finite_input(
+            start in any_finite(),
+            steps in proptest::collection::vec(any_finite(), 0..120),
+            vals in proptest::collection::vec(proptest::option::of(any_finite()), 120),
+            threshold in proptest::option::of(any_finite()),
+        ) {
+            let mut x = start;
+            let s: Vec<f64> = steps.iter().map(|d| { x += d.abs(); x }).collect();
+            let r = &vals[..s.len()];
+            let cfg = EdgeConfig { max_reading_mm: threshold, ..EdgeConfig::default() };
+            if let Ok(e) = detect_edge(&s, r, &cfg) {
+                assert_finite(&e)?;
+            }
+        }
+
+        #[test]
+        fn huge_readings_in_a_real_scan_never_give_a_non_finite_result(
+            at in proptest::collection::vec(0usize..1100, 1..6),
+            huge in proptest::collection::vec(any_finite(), 6),
+        ) {
+            let (s, mut r) = scan(5.0, 16.0, 0.01, 1, cylinder);
+            for (&i, &v) in at.iter().zip(&huge) {
+                r[i % s.len()] = Some(v);
+            }
+            if let Ok(e) = detect_edge(&s, &r, &EdgeConfig::default()) {
+                assert_finite(&e)?;
             }
         }
 
