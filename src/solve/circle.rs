@@ -8,8 +8,10 @@
 //! 1 mm of point noise, known even for three points; the σ figures themselves need
 //! redundancy (more than three points).
 //!
-//! Pure: no I/O, no clock. Coincident or collinear points are refused with their
-//! indices; NaN is an error.
+//! Pure: no I/O, no clock. The thresholds are a [`CircleConfig`]. Coincident or
+//! collinear points are refused with their indices; NaN is an error; points spread
+//! beyond [`CircleConfig::max_scatter_mm`] (or so far that their centroid or scatter
+//! overflows) are refused as out of numerical range, not called collinear.
 
 use crate::geometry::{Mat3, Vec3};
 use crate::solve::plane::{fit_plane, PlaneError};
@@ -23,6 +25,36 @@ pub const COLLINEAR_RATIO: f64 = 1e-6;
 /// A centre more sensitive than this to point noise (mm per mm) is refused: the points
 /// cover too short an arc to locate it.
 pub const MAX_CENTER_DILUTION: f64 = 1e5;
+/// Largest scatter of the points about their centroid (mm) the fit takes: 1000 km, no
+/// cell is that big, and far below where the three-point formula's fourth powers of the
+/// scatter overflow (about 1e77 mm).
+pub const MAX_SCATTER_MM: f64 = 1e9;
+
+/// The thresholds of a circle fit. `Default` is the module's constants.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct CircleConfig {
+    /// Two points closer than this (mm) are the same point.
+    pub coincident_mm: f64,
+    /// Three points whose triangle is flatter than this (height over longest side) are
+    /// collinear. More points are judged by the plane fit's own ratio
+    /// ([`crate::solve::plane::COLLINEAR_RATIO`], the same value).
+    pub collinear_ratio: f64,
+    /// A centre more sensitive than this to point noise (mm per mm) is refused.
+    pub max_center_dilution: f64,
+    /// Points scattered farther than this (mm) about their centroid are refused.
+    pub max_scatter_mm: f64,
+}
+
+impl Default for CircleConfig {
+    fn default() -> Self {
+        Self {
+            coincident_mm: COINCIDENT_MM,
+            collinear_ratio: COLLINEAR_RATIO,
+            max_center_dilution: MAX_CENTER_DILUTION,
+            max_scatter_mm: MAX_SCATTER_MM,
+        }
+    }
+}
 
 /// Why no circle could be determined.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -62,6 +94,19 @@ pub enum CircleError {
         n: usize,
         /// Their scatter across the line, mm.
         across_mm: f64,
+    },
+    /// The points lie too far apart for the fit's arithmetic: their centroid or their
+    /// scatter about it overflows, exceeds `max_scatter_mm`, or the result is not finite.
+    #[error("the {n} points are out of numerical range: {what} is {value:.3e} mm (at most {max_mm:.1e} mm)")]
+    NumericalRange {
+        /// How many points.
+        n: usize,
+        /// What is out of range (`"centroid"`, `"scatter"` or `"result"`).
+        what: &'static str,
+        /// Its size, mm (∞ or NaN when it overflowed).
+        value: f64,
+        /// The configured limit on the scatter, mm.
+        max_mm: f64,
     },
     /// The points span too short an arc: the centre is unobservable.
     #[error("the {n} points span too short an arc: the centre moves {dilution:.3e} mm per mm of point noise")]
@@ -114,17 +159,33 @@ impl Circle3 {
     }
 }
 
-/// The exact circle through three points. Refuses coincident (names the pair) and
-/// collinear points.
+/// The exact circle through three points with the default [`CircleConfig`].
 pub fn circle_through_3(a: &Vec3, b: &Vec3, c: &Vec3) -> Result<Circle3, CircleError> {
+    circle_through_3_with(a, b, c, &CircleConfig::default())
+}
+
+/// The exact circle through three points. Refuses coincident (names the pair),
+/// collinear and out-of-range points.
+pub fn circle_through_3_with(
+    a: &Vec3,
+    b: &Vec3,
+    c: &Vec3,
+    cfg: &CircleConfig,
+) -> Result<Circle3, CircleError> {
     let pts = [*a, *b, *c];
-    check_points(&pts)?;
+    check_points(&pts, cfg)?;
+    let circle = exact_circle(&pts, cfg)?;
+    check_result(&circle, cfg)
+}
+
+fn exact_circle(pts: &[Vec3; 3], cfg: &CircleConfig) -> Result<Circle3, CircleError> {
+    let [a, b, c] = pts;
     let u = b - a;
     let v = c - a;
     let w = u.cross(&v);
     let longest = u.norm().max(v.norm()).max((c - b).norm());
     let height = w.norm() / longest;
-    if height <= COLLINEAR_RATIO * longest {
+    if height <= cfg.collinear_ratio * longest {
         return Err(CircleError::Collinear {
             n: 3,
             across_mm: height,
@@ -161,16 +222,27 @@ pub fn circle_through_3(a: &Vec3, b: &Vec3, c: &Vec3) -> Result<Circle3, CircleE
     })
 }
 
-/// The least-squares circle through `points` (three points: the exact circle).
+/// The least-squares circle through `points` with the default [`CircleConfig`].
 pub fn fit_circle(points: &[Vec3]) -> Result<Circle3, CircleError> {
+    fit_circle_with(points, &CircleConfig::default())
+}
+
+/// The least-squares circle through `points` (three points: the exact circle).
+pub fn fit_circle_with(points: &[Vec3], cfg: &CircleConfig) -> Result<Circle3, CircleError> {
     let n = points.len();
     if n < 3 {
         return Err(CircleError::TooFewPoints { n });
     }
-    check_points(points)?;
-    if let [a, b, c] = points {
-        return circle_through_3(a, b, c);
-    }
+    check_points(points, cfg)?;
+    let circle = match points {
+        [a, b, c] => exact_circle(&[*a, *b, *c], cfg)?,
+        _ => least_squares_circle(points, cfg)?,
+    };
+    check_result(&circle, cfg)
+}
+
+fn least_squares_circle(points: &[Vec3], cfg: &CircleConfig) -> Result<Circle3, CircleError> {
+    let n = points.len();
     let plane = fit_plane(points).map_err(|e| match e {
         PlaneError::Collinear { n, across_mm, .. } => CircleError::Collinear { n, across_mm },
         PlaneError::NotFinite { index } => CircleError::NotFinite { index },
@@ -193,7 +265,7 @@ pub fn fit_circle(points: &[Vec3]) -> Result<Circle3, CircleError> {
         across_mm: plane.rms_mm,
     })?;
     let center_dilution = (cov[(0, 0)] + cov[(1, 1)]).max(0.0).sqrt();
-    if !center_dilution.is_finite() || center_dilution > MAX_CENTER_DILUTION {
+    if !center_dilution.is_finite() || center_dilution > cfg.max_center_dilution {
         return Err(CircleError::ShortArc {
             n,
             dilution: center_dilution,
@@ -227,15 +299,16 @@ pub fn fit_circle(points: &[Vec3]) -> Result<Circle3, CircleError> {
     })
 }
 
-fn check_points(points: &[Vec3]) -> Result<(), CircleError> {
+fn check_points(points: &[Vec3], cfg: &CircleConfig) -> Result<(), CircleError> {
     if let Some(index) = points.iter().position(|p| !p.iter().all(|c| c.is_finite())) {
         return Err(CircleError::NotFinite { index });
     }
+    check_range(points, cfg)?;
     if points.len() <= 3 {
         for i in 0..points.len() {
             for j in i + 1..points.len() {
                 let d = (points[i] - points[j]).norm();
-                if d < COINCIDENT_MM {
+                if d < cfg.coincident_mm {
                     return Err(CircleError::Coincident {
                         i,
                         j,
@@ -246,6 +319,52 @@ fn check_points(points: &[Vec3]) -> Result<(), CircleError> {
         }
     }
     Ok(())
+}
+
+/// Refuses points whose centroid or scatter about it overflows or exceeds the limit.
+fn check_range(points: &[Vec3], cfg: &CircleConfig) -> Result<(), CircleError> {
+    let out_of_range = |what, value| CircleError::NumericalRange {
+        n: points.len(),
+        what,
+        value,
+        max_mm: cfg.max_scatter_mm,
+    };
+    let centroid = points.iter().sum::<Vec3>() / points.len() as f64;
+    if !centroid.iter().all(|c| c.is_finite()) {
+        return Err(out_of_range("centroid", centroid.amax()));
+    }
+    let scatter = points
+        .iter()
+        .map(|p| (p - centroid).norm())
+        .fold(0.0, f64::max);
+    if !(scatter <= cfg.max_scatter_mm) {
+        return Err(out_of_range("scatter", scatter));
+    }
+    Ok(())
+}
+
+/// Passes a fitted circle on if every figure in it is finite.
+fn check_result(c: &Circle3, cfg: &CircleConfig) -> Result<Circle3, CircleError> {
+    let sigmas = [c.center_sigma_mm, c.radius_sigma_mm, c.normal_sigma_deg];
+    let finite = c
+        .center
+        .iter()
+        .chain(c.normal.iter())
+        .all(|v| v.is_finite())
+        && [c.radius, c.rms_mm, c.max_residual_mm, c.center_dilution]
+            .iter()
+            .chain(sigmas.iter().flatten())
+            .all(|v| v.is_finite());
+    if finite {
+        Ok(*c)
+    } else {
+        Err(CircleError::NumericalRange {
+            n: c.n_points,
+            what: "result",
+            value: f64::NAN,
+            max_mm: cfg.max_scatter_mm,
+        })
+    }
 }
 
 fn in_plane_axes(normal: &Vec3) -> (Vec3, Vec3) {
@@ -437,7 +556,97 @@ mod tests {
         }
     }
 
+    #[test]
+    fn far_flung_points_are_out_of_range_not_collinear() {
+        let mut pts = circle_points(Vec3::zeros(), Vec3::z(), 10.0, 6, 360.0);
+        pts[2] = Vec3::new(1e308, 0.0, 0.0);
+        let out = fit_circle(&pts);
+        assert!(
+            matches!(
+                out,
+                Err(CircleError::NumericalRange {
+                    what: "scatter",
+                    ..
+                })
+            ),
+            "{out:?}"
+        );
+        let huge = [Vec3::new(1e308, 0.0, 0.0), Vec3::new(1e308, 1e308, 0.0)];
+        let out = fit_circle(&[huge[0], huge[1], huge[1] * 0.5, huge[0] * 0.5]);
+        assert!(
+            matches!(
+                out,
+                Err(CircleError::NumericalRange {
+                    what: "centroid",
+                    ..
+                })
+            ),
+            "{out:?}"
+        );
+        // Three points 1e100 mm apart: the exact formula's fourth powers would overflow.
+        let [a, b, c] = [
+            Vec3::zeros(),
+            Vec3::new(1e100, 0.0, 0.0),
+            Vec3::new(0.0, 1e100, 0.0),
+        ];
+        assert!(matches!(
+            circle_through_3(&a, &b, &c),
+            Err(CircleError::NumericalRange { .. })
+        ));
+    }
+
+    #[test]
+    fn the_config_sets_the_thresholds() {
+        let pts = circle_points(Vec3::zeros(), Vec3::z(), 10.0, 6, 360.0);
+        assert_eq!(
+            fit_circle_with(&pts, &CircleConfig::default()),
+            fit_circle(&pts)
+        );
+        let tight = CircleConfig {
+            max_scatter_mm: 5.0,
+            ..CircleConfig::default()
+        };
+        assert!(matches!(
+            fit_circle_with(&pts, &tight),
+            Err(CircleError::NumericalRange { .. })
+        ));
+        let near = [pts[0], pts[1], pts[0] + Vec3::new(0.5, 0.0, 0.0)];
+        let coarse = CircleConfig {
+            coincident_mm: 1.0,
+            ..CircleConfig::default()
+        };
+        assert!(fit_circle(&near).is_ok());
+        assert!(matches!(
+            fit_circle_with(&near, &coarse),
+            Err(CircleError::Coincident { i: 0, j: 2, .. })
+        ));
+    }
+
+    /// Any finite number, with the extremes drawn often.
+    fn any_finite() -> impl Strategy<Value = f64> {
+        prop_oneof![
+            any::<f64>().prop_filter("finite", |v| v.is_finite()),
+            prop_oneof![Just(1e300), Just(-1e300), Just(f64::MAX), Just(1e155)],
+            prop_oneof![Just(1e-300), Just(5e-324), Just(0.0)],
+            -1e4..1e4f64,
+        ]
+    }
+
+    fn all_finite(c: &Circle3) -> bool {
+        check_result(c, &CircleConfig::default()).is_ok()
+    }
+
     proptest! {
+        #[test]
+        fn no_panic_and_finite_results_on_extreme_input(
+            v in proptest::collection::vec(any_finite(), 9..60),
+        ) {
+            let pts: Vec<Vec3> = v.chunks_exact(3).map(|c| Vec3::new(c[0], c[1], c[2])).collect();
+            if let Ok(c) = fit_circle(&pts) {
+                prop_assert!(all_finite(&c), "{:?}", c);
+            }
+        }
+
         #[test]
         fn no_panic_on_finite_input(v in proptest::collection::vec(-1e4..1e4f64, 9..60)) {
             let pts: Vec<Vec3> = v.chunks_exact(3).map(|c| Vec3::new(c[0], c[1], c[2])).collect();
