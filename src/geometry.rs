@@ -203,8 +203,15 @@ pub fn rot_from_matrix(m: &Mat3) -> Rot {
 }
 
 /// The rotation nearest (Frobenius) to `m`, by SVD: `U · diag(1, 1, det(UVᵀ)) · Vᵀ`.
+/// `m` is first divided by its largest |entry| (the answer does not depend on a positive
+/// scale), so that huge or tiny entries neither overflow nor underflow the SVD. A zero
+/// or non-finite `m` gives the identity.
 pub fn nearest_rotation(m: &Mat3) -> Mat3 {
-    let svd = m.svd(true, true);
+    let largest = m.amax();
+    if !(largest.is_finite() && largest > 0.0) {
+        return Mat3::identity();
+    }
+    let svd = (m / largest).svd(true, true);
     let (u, v_t) = match (svd.u, svd.v_t) {
         (Some(u), Some(v_t)) => (u, v_t),
         _ => return Mat3::identity(),
@@ -242,28 +249,51 @@ pub fn angle_between_deg(a: &Rot, b: &Rot) -> f64 {
     a.angle_to(b).to_degrees()
 }
 
-/// The angle between two directions, degrees, in [0, 180].
+/// The angle between two directions, degrees, in [0, 180]; NaN when either is zero or
+/// not finite. Any finite length works (see [`unit_vector`]).
 pub fn angle_between_vectors_deg(a: &Vec3, b: &Vec3) -> f64 {
-    let c = a.normalize().dot(&b.normalize()).clamp(-1.0, 1.0);
-    c.acos().to_degrees()
+    match (unit_vector(a, "a"), unit_vector(b, "b")) {
+        (Ok(a), Ok(b)) => a.dot(&b).clamp(-1.0, 1.0).acos().to_degrees(),
+        _ => f64::NAN,
+    }
+}
+
+/// `v` scaled to unit length. `v` is first divided by its largest |component|, so that
+/// no length overflows (`|v|` is ∞ from about 1e154 mm) or underflows (0 below about
+/// 1e-154): every finite non-zero vector has a direction. Refuses a zero or non-finite
+/// vector, naming it `what`.
+pub fn unit_vector(v: &Vec3, what: &'static str) -> Result<Vec3, GeometryError> {
+    if !v.iter().all(|c| c.is_finite()) {
+        return Err(GeometryError::NotFinite { what });
+    }
+    let largest = v.amax();
+    if largest == 0.0 {
+        return Err(GeometryError::ZeroVector { what });
+    }
+    let scaled = v / largest;
+    Ok(scaled / scaled.norm())
 }
 
 /// A rotation whose z axis is `dir` (the report's "orientation from a vector", 4.4.1.7
 /// case 2). Of all such rotations it is the one nearest to the identity (the shortest arc
-/// from `+z`), so that its x axis is well defined and repeatable.
+/// from `+z`), so that its x axis is well defined and repeatable. Only the direction of
+/// `dir` counts, at any finite length; a zero or non-finite `dir` is refused.
 pub fn rot_with_z_along(dir: &Vec3) -> Result<Rot, GeometryError> {
-    if !dir.iter().all(|c| c.is_finite()) {
-        return Err(GeometryError::NotFinite { what: "direction" });
-    }
-    let n = dir.norm();
-    if n < 1e-12 {
-        return Err(GeometryError::ZeroVector { what: "direction" });
-    }
-    let d = dir / n;
-    Ok(Rot::rotation_between(&Vec3::z(), &d).unwrap_or_else(|| {
+    let d = unit_vector(dir, "direction")?;
+    // The half-way quaternion (1 + z·d, z × d): exact near +z, where going through the
+    // angle (acos of a cosine near 1) loses half the digits.
+    // Near −z the components are tiny: scaled first, so that their squares do not
+    // underflow.
+    let q = Quaternion::new(1.0 + d.z, -d.y, d.x, 0.0);
+    let largest = q.coords.amax();
+    if largest == 0.0 {
         // Antiparallel to +z: half a turn about x.
-        Rot::from_axis_angle(&Vector3::x_axis(), std::f64::consts::PI)
-    }))
+        return Ok(Rot::from_axis_angle(
+            &Vector3::x_axis(),
+            std::f64::consts::PI,
+        ));
+    }
+    Ok(Unit::new_normalize(q / largest))
 }
 
 /// Rotation from a rotation matrix built from axis columns (no checks beyond projection).
@@ -349,6 +379,43 @@ mod tests {
         assert!(rot_with_z_along(&Vec3::zeros()).is_err());
     }
 
+    #[test]
+    fn z_along_vector_at_any_finite_length() {
+        let half_turn_about_x = [
+            std::f64::consts::FRAC_1_SQRT_2,
+            -std::f64::consts::FRAC_1_SQRT_2,
+            0.0,
+            0.0,
+        ];
+        // `CALC ORIENT 0 1e300 0` was answered with the identity: |dir| overflowed.
+        for scale in [1.0, 1e155, 1e300, f64::MAX, 1e-300, 5e-324] {
+            let q = abb_from_rot(&rot_with_z_along(&Vec3::new(0.0, scale, 0.0)).unwrap());
+            let off = q.iter().zip(half_turn_about_x).map(|(a, b)| (a - b).abs());
+            assert!(off.fold(0.0, f64::max) < 1e-12, "scale {scale:e}: {q:?}");
+            let d = Vec3::new(scale, scale, 0.0);
+            let z = rot_with_z_along(&d).unwrap() * Vec3::z();
+            assert!((z - Vec3::new(1.0, 1.0, 0.0).normalize()).norm() < 1e-12);
+        }
+        for bad in [Vec3::zeros(), Vec3::new(f64::INFINITY, 0.0, 0.0)] {
+            assert!(rot_with_z_along(&bad).is_err());
+        }
+    }
+
+    #[test]
+    fn normalisations_do_not_overflow() {
+        for scale in [1e155, 1e300, 1e-300] {
+            let (a, b) = (Vec3::new(scale, 0.0, 0.0), Vec3::new(scale, scale, 0.0));
+            assert!((angle_between_vectors_deg(&a, &b) - 45.0).abs() < 1e-9);
+            let m = rot_from_euler_zyx_deg(30.0, 0.0, 0.0)
+                .to_rotation_matrix()
+                .into_inner();
+            let back = rot_from_matrix(&(m * scale));
+            assert!(back.angle_to(&rot_from_euler_zyx_deg(30.0, 0.0, 0.0)) < 1e-9);
+        }
+        assert!(angle_between_vectors_deg(&Vec3::zeros(), &Vec3::z()).is_nan());
+        assert_eq!(nearest_rotation(&Mat3::zeros()), Mat3::identity());
+    }
+
     proptest! {
         #[test]
         fn matrix_round_trip(r in rot_strategy()) {
@@ -376,6 +443,22 @@ mod tests {
             let id = p.compose(&p.inverse());
             prop_assert!(id.trans.norm() < 1e-9);
             prop_assert!(id.rot.angle() < 1e-12);
+        }
+
+        #[test]
+        fn z_along_any_finite_direction_is_a_unit_rotation_onto_it(
+            v in proptest::array::uniform3(any::<f64>().prop_filter("finite", |c| c.is_finite())),
+        ) {
+            let v = Vec3::from(v);
+            match rot_with_z_along(&v) {
+                Ok(r) => {
+                    let q = abb_from_rot(&r);
+                    let norm = q.iter().map(|c| c * c).sum::<f64>().sqrt();
+                    prop_assert!((norm - 1.0).abs() < 1e-12);
+                    prop_assert!((r * Vec3::z() - unit_vector(&v, "v").unwrap()).norm() < 1e-9);
+                }
+                Err(_) => prop_assert!(v == Vec3::zeros()),
+            }
         }
 
         #[test]
