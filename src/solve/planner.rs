@@ -10,13 +10,42 @@
 //! gradient descent from a few deterministic starts). All poses use the full tilt α: a
 //! larger angle always shrinks `R̄`.
 //!
-//! Pure and deterministic; the CLI prints the result as RAPID `orient` literals.
+//! The request is a [`PlanConfig`] ([`plan_with`]; [`plan`] is the short form). Pure and
+//! deterministic; the CLI prints the result as RAPID `orient` literals.
 
 use crate::geometry::{Mat3, Pose, Rot, Vec3};
 use crate::solve::fourpoint::{self, FourPointError};
 
 /// Most poses the planner accepts (RWS calibration takes up to 10; 64 is generous).
 pub const MAX_POSES: usize = 64;
+
+/// Deterministic starts of the optimiser by default: the best of them is kept.
+pub const DEFAULT_STARTS: usize = 4;
+
+/// What to plan. `Default`: 4 poses within 15° of the identity (the CLI's defaults),
+/// [`DEFAULT_STARTS`] starts.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PlanConfig {
+    /// The reference flange orientation the poses tilt away from.
+    pub reference: Rot,
+    /// Largest tilt of any pose from `reference`, degrees, in (0, 90].
+    pub max_tilt_deg: f64,
+    /// How many poses, 3..=[`MAX_POSES`].
+    pub poses: usize,
+    /// Deterministic starts of the optimiser (at least 1); the best result is kept.
+    pub starts: usize,
+}
+
+impl Default for PlanConfig {
+    fn default() -> Self {
+        Self {
+            reference: Rot::identity(),
+            max_tilt_deg: 15.0,
+            poses: 4,
+            starts: DEFAULT_STARTS,
+        }
+    }
+}
 
 /// Why no plan could be made.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -32,6 +61,27 @@ pub enum PlanError {
     Tilt {
         /// The tilt requested.
         value: f64,
+    },
+    /// The reference orientation is not a finite unit quaternion (ABB order).
+    #[error("planner: reference orientation {quat:?} is not a finite unit quaternion")]
+    Reference {
+        /// The reference's quaternion, `[w, x, y, z]`.
+        quat: [f64; 4],
+    },
+    /// The optimiser was given no start.
+    #[error("planner: starts must be at least 1, found {found}")]
+    Starts {
+        /// The count configured.
+        found: usize,
+    },
+    /// The plan's prediction came out NaN or infinite: the tilt is too small for the
+    /// arithmetic to tell the poses apart.
+    #[error("planner: the predicted {what} is not finite at a tilt of {tilt_deg}°")]
+    Numerical {
+        /// Which figure.
+        what: &'static str,
+        /// The tilt requested.
+        tilt_deg: f64,
     },
     /// The prediction failed for the orientations (unobservable or numerical).
     #[error("planner: {0}")]
@@ -91,19 +141,30 @@ pub fn predict(rotations: &[Rot]) -> Result<Prediction, PlanError> {
     })
 }
 
-/// Plans `poses` orientations within `max_tilt_deg` of `reference`.
+/// Plans `poses` orientations within `max_tilt_deg` of `reference` (the other settings
+/// as in [`PlanConfig::default`]).
 pub fn plan(reference: &Rot, max_tilt_deg: f64, poses: usize) -> Result<Plan, PlanError> {
-    if !(3..=MAX_POSES).contains(&poses) {
-        return Err(PlanError::PoseCount { found: poses });
-    }
-    if !(max_tilt_deg > 0.0 && max_tilt_deg <= 90.0) {
-        return Err(PlanError::Tilt {
-            value: max_tilt_deg,
-        });
-    }
+    plan_with(&PlanConfig {
+        reference: *reference,
+        max_tilt_deg,
+        poses,
+        ..PlanConfig::default()
+    })
+}
+
+/// Plans the orientations `cfg` asks for. Refuses a pose count, tilt, start count or
+/// reference out of range, and a plan whose prediction is not finite.
+pub fn plan_with(cfg: &PlanConfig) -> Result<Plan, PlanError> {
+    check_config(cfg)?;
+    let PlanConfig {
+        reference,
+        max_tilt_deg,
+        poses,
+        starts,
+    } = *cfg;
     let alpha = max_tilt_deg.to_radians();
     let mut best: Option<(f64, Vec<Vec3>)> = None;
-    for start in 0..4 {
+    for start in 0..starts {
         let axes = optimise(alpha, starting_axes(poses, start));
         let cost = objective(alpha, &axes);
         if best.as_ref().map_or(true, |(c, _)| cost < *c) {
@@ -118,12 +179,49 @@ pub fn plan(reference: &Rot, max_tilt_deg: f64, poses: usize) -> Result<Plan, Pl
         .map(|u| reference * Rot::from_scaled_axis(u * alpha))
         .collect();
     let prediction = predict(&orientations)?;
+    check_prediction(&prediction, max_tilt_deg)?;
     Ok(Plan {
         orientations,
         tilt_axes: axes,
         tilt_deg: max_tilt_deg,
         prediction,
     })
+}
+
+fn check_config(cfg: &PlanConfig) -> Result<(), PlanError> {
+    if !(3..=MAX_POSES).contains(&cfg.poses) {
+        return Err(PlanError::PoseCount { found: cfg.poses });
+    }
+    if !(cfg.max_tilt_deg > 0.0 && cfg.max_tilt_deg <= 90.0) {
+        return Err(PlanError::Tilt {
+            value: cfg.max_tilt_deg,
+        });
+    }
+    if cfg.starts == 0 {
+        return Err(PlanError::Starts { found: 0 });
+    }
+    let q = cfg.reference.quaternion();
+    let quat = [q.w, q.i, q.j, q.k];
+    let unit = (q.norm() - 1.0).abs() <= 1e-9;
+    if !(quat.iter().all(|c| c.is_finite()) && unit) {
+        return Err(PlanError::Reference { quat });
+    }
+    Ok(())
+}
+
+fn check_prediction(p: &Prediction, tilt_deg: f64) -> Result<(), PlanError> {
+    let figures = [
+        ("sigma_per_mm", p.sigma_per_mm.iter().all(|v| v.is_finite())),
+        ("rms_per_mm", p.rms_per_mm.is_finite()),
+        (
+            "observability",
+            p.observability.iter().all(|v| v.is_finite()),
+        ),
+    ];
+    match figures.iter().find(|(_, finite)| !finite) {
+        Some(&(what, _)) => Err(PlanError::Numerical { what, tilt_deg }),
+        None => Ok(()),
+    }
 }
 
 /// `trace((n(I − M̄ᵀM̄))⁻¹)` for tilts α about `axes`; +∞ when singular.
@@ -219,6 +317,8 @@ mod tests {
     use super::*;
     use crate::geometry::rot_from_euler_zyx_deg;
     use crate::solve::fourpoint::table5_poses;
+    use nalgebra::{Quaternion, Unit};
+    use proptest::prelude::*;
 
     /// The isotropic zero-mean design (tetrahedron for n = 4, octahedron for 6):
     /// `R̄ = (cos α + (1 − cos α)/3) I`, so rms = sqrt(3 / (n (1 − m²))).
@@ -293,10 +393,80 @@ mod tests {
             plan(&Rot::identity(), f64::NAN, 4),
             Err(PlanError::Tilt { .. })
         ));
+        let nan = Unit::new_unchecked(Quaternion::new(f64::NAN, 0.0, 0.0, 0.0));
+        assert!(matches!(
+            plan(&nan, 15.0, 4),
+            Err(PlanError::Reference { .. })
+        ));
+        let none = PlanConfig {
+            starts: 0,
+            ..PlanConfig::default()
+        };
+        assert_eq!(plan_with(&none), Err(PlanError::Starts { found: 0 }));
         let same = vec![Rot::identity(); 4];
         assert!(matches!(
             predict(&same),
             Err(PlanError::Prediction(FourPointError::Unobservable { .. }))
         ));
+    }
+
+    #[test]
+    fn the_config_is_the_request() {
+        let reference = rot_from_euler_zyx_deg(10.0, 175.0, 3.0);
+        let cfg = PlanConfig {
+            reference,
+            max_tilt_deg: 20.0,
+            poses: 5,
+            ..PlanConfig::default()
+        };
+        assert_eq!(plan_with(&cfg), plan(&reference, 20.0, 5));
+        let one_start = plan_with(&PlanConfig { starts: 1, ..cfg }).unwrap();
+        let four = plan_with(&cfg).unwrap();
+        assert!(four.prediction.rms_per_mm <= one_start.prediction.rms_per_mm);
+    }
+
+    /// Any finite number, with the extremes drawn often.
+    fn any_finite() -> impl Strategy<Value = f64> {
+        prop_oneof![
+            any::<f64>().prop_filter("finite", |v| v.is_finite()),
+            prop_oneof![Just(1e300), Just(-1e300), Just(1e-300), Just(5e-324)],
+            -1.0..1.0f64,
+            0.0..90.0f64,
+        ]
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(64))]
+
+        #[test]
+        fn no_panic_on_finite_input(
+            q in proptest::array::uniform4(any_finite()),
+            max_tilt_deg in any_finite(),
+            poses in 0usize..9,
+        ) {
+            let Some(reference) = Unit::try_new(Quaternion::new(q[0], q[1], q[2], q[3]), 0.0) else {
+                return Ok(());
+            };
+            if let Ok(p) = plan(&reference, max_tilt_deg, poses) {
+                prop_assert_eq!(p.orientations.len(), poses);
+                for r in &p.orientations {
+                    prop_assert!(r.coords.iter().all(|c| c.is_finite()));
+                    prop_assert!(reference.angle_to(r).to_degrees() <= max_tilt_deg + 1e-6);
+                }
+                prop_assert!(p.prediction.rms_per_mm.is_finite() && p.prediction.rms_per_mm > 0.0);
+            }
+        }
+
+        #[test]
+        fn nan_is_an_error(at in 0usize..5, poses in 3usize..7) {
+            let mut q = [1.0, 0.0, 0.0, 0.0];
+            let mut tilt = 15.0;
+            match at {
+                4 => tilt = f64::NAN,
+                i => q[i] = f64::NAN,
+            }
+            let reference = Unit::new_unchecked(Quaternion::new(q[0], q[1], q[2], q[3]));
+            prop_assert!(plan(&reference, tilt, poses).is_err());
+        }
     }
 }
