@@ -1,6 +1,6 @@
 //! The command-line front: argument types and the code behind each subcommand. Results
 //! go to stdout; one-line errors go to stderr with sysexits codes (64 usage, 65 bad data,
-//! 74 I/O, 78 bad config).
+//! 66 an input file missing or unreadable, 74 other I/O, 78 bad config).
 pub mod check_config;
 pub mod evaluate;
 pub mod evaluate_cell;
@@ -19,6 +19,8 @@ use std::path::Path;
 pub const EXIT_USAGE: u8 = 64;
 /// sysexits EX_DATAERR.
 pub const EXIT_DATA: u8 = 65;
+/// sysexits EX_NOINPUT: an input file does not exist, is a directory or may not be read.
+pub const EXIT_NOINPUT: u8 = 66;
 /// sysexits EX_SOFTWARE.
 pub const EXIT_SOFTWARE: u8 = 70;
 /// sysexits EX_IOERR.
@@ -36,7 +38,16 @@ pub enum CliError {
     /// the file, line or field and the reason.
     #[error("{0}")]
     Data(String),
-    /// A file could not be read or written (exit 74).
+    /// An input file (`--input`, `--nominal`, …) does not exist, is a directory or may
+    /// not be read (exit 66).
+    #[error("{path}: cannot open the input file: {reason}")]
+    NoInput {
+        /// The file.
+        path: String,
+        /// Why: `no such file`, `is a directory`, or the OS error.
+        reason: String,
+    },
+    /// A file could not be read or written for another reason (exit 74).
     #[error("{path}: {source}")]
     Io {
         /// The file.
@@ -58,6 +69,7 @@ impl CliError {
         match self {
             CliError::Usage(_) => EXIT_USAGE,
             CliError::Data(_) => EXIT_DATA,
+            CliError::NoInput { .. } => EXIT_NOINPUT,
             CliError::Io { .. } => EXIT_IO,
             CliError::Config(_) => EXIT_CONFIG,
             CliError::Runtime(_) => EXIT_SOFTWARE,
@@ -95,11 +107,55 @@ pub fn read_csv(
     header: &[&str],
     allow_missing: bool,
 ) -> Result<Vec<CsvRow>, CliError> {
-    let text = std::fs::read_to_string(path).map_err(|source| CliError::Io {
-        path: path.display().to_string(),
-        source,
-    })?;
+    let text = read_input(path)?;
     parse_csv(&text, &path.display().to_string(), header, allow_missing)
+}
+
+/// Reads an input file named on the command line as text. A file that is missing, a
+/// directory or not readable is [`CliError::NoInput`] (66); a file that is not UTF-8 is
+/// bad data (65) naming the line and column of the first bad byte; any other failure is
+/// [`CliError::Io`] (74).
+pub fn read_input(path: &Path) -> Result<String, CliError> {
+    let file = path.display().to_string();
+    let no_input = |reason: String| CliError::NoInput {
+        path: file.clone(),
+        reason,
+    };
+    if path.is_dir() {
+        return Err(no_input("is a directory".into()));
+    }
+    let bytes = std::fs::read(path).map_err(|source| match source.kind() {
+        std::io::ErrorKind::NotFound => no_input("no such file".into()),
+        std::io::ErrorKind::PermissionDenied | std::io::ErrorKind::IsADirectory => {
+            no_input(source.to_string())
+        }
+        _ => CliError::Io {
+            path: file.clone(),
+            source,
+        },
+    })?;
+    text_of(bytes, &file)
+}
+
+/// `bytes` as UTF-8 text, or bad data naming the line and column of the first bad byte.
+fn text_of(bytes: Vec<u8>, file: &str) -> Result<String, CliError> {
+    String::from_utf8(bytes).map_err(|e| {
+        let bytes = e.as_bytes();
+        let at = e.utf8_error().valid_up_to();
+        let before = &bytes[..at];
+        let line = 1 + before.iter().filter(|b| **b == b'\n').count();
+        let line_start = before
+            .iter()
+            .rposition(|b| *b == b'\n')
+            .map_or(0, |i| i + 1);
+        let column = 1 + String::from_utf8_lossy(&before[line_start..])
+            .chars()
+            .count();
+        CliError::Data(format!(
+            "{file}:{line}: not valid UTF-8 (byte 0x{:02x} at column {column})",
+            bytes[at]
+        ))
+    })
 }
 
 /// [`read_csv`] on text already in memory; `file` names it in errors.
@@ -109,6 +165,7 @@ pub fn parse_csv(
     header: &[&str],
     allow_missing: bool,
 ) -> Result<Vec<CsvRow>, CliError> {
+    let text = text.strip_prefix('\u{feff}').unwrap_or(text);
     let mut rows = Vec::new();
     let mut saw_header = false;
     for (idx, raw) in text.lines().enumerate() {
@@ -178,9 +235,24 @@ fn parse_cell(
     }
 }
 
-/// Prints a JSON value as one line on stdout.
+/// Prints a JSON value as one line on stdout, with every `-0.0` written as `0.0`.
 pub fn print_json(value: &serde_json::Value) {
+    let mut value = value.clone();
+    clear_negative_zeros(&mut value);
     println!("{value}");
+}
+
+/// Replaces every `-0.0` in `value` by `0.0`, so a zero never prints with a sign.
+pub fn clear_negative_zeros(value: &mut serde_json::Value) {
+    use serde_json::Value;
+    match value {
+        Value::Number(n) if n.as_f64().is_some_and(|v| v == 0.0 && v.is_sign_negative()) => {
+            *value = Value::from(0.0);
+        }
+        Value::Array(items) => items.iter_mut().for_each(clear_negative_zeros),
+        Value::Object(map) => map.values_mut().for_each(clear_negative_zeros),
+        _ => {}
+    }
 }
 
 #[cfg(test)]

@@ -19,10 +19,10 @@ pub struct PlanFourPointArgs {
     #[arg(long)]
     pub reference: String,
     /// Largest angle of any pose from the reference, degrees (laser ≈ 15, U-tool more).
-    #[arg(long, default_value_t = 15.0)]
+    #[arg(long, default_value_t = 15.0, allow_negative_numbers = true)]
     pub max_tilt_deg: f64,
     /// Number of poses (3 to 64).
-    #[arg(long, default_value_t = 4)]
+    #[arg(long, default_value_t = 4, allow_negative_numbers = true)]
     pub poses: usize,
     /// Approximate TCP in E, `[x,y,z]` mm: with `--fixed-point`, full pose literals too.
     #[arg(long, requires = "fixed_point")]

@@ -38,10 +38,7 @@ pub fn load_nominal(path: Option<&Path>) -> Result<(SequenceNominal, String), Cl
     match path {
         None => Ok(default_nominal()),
         Some(p) => {
-            let text = std::fs::read_to_string(p).map_err(|source| CliError::Io {
-                path: p.display().to_string(),
-                source,
-            })?;
+            let text = super::read_input(p)?;
             let nominal: SequenceNominal = toml::from_str(&text)
                 .map_err(|e| CliError::Config(format!("{}: {e}", p.display())))?;
             let name = p

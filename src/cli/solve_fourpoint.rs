@@ -42,14 +42,14 @@ pub struct FourPointArgs {
     #[arg(long)]
     pub input: PathBuf,
     /// 1σ flange position noise per axis, mm.
-    #[arg(long, default_value_t = FourPointConfig::default().sigma_position_mm)]
+    #[arg(long, default_value_t = FourPointConfig::default().sigma_position_mm, allow_negative_numbers = true)]
     pub sigma_position_mm: f64,
     /// 1σ flange orientation noise per axis, degrees.
-    #[arg(long, default_value_t = FourPointConfig::default().sigma_orientation_deg)]
+    #[arg(long, default_value_t = FourPointConfig::default().sigma_orientation_deg, allow_negative_numbers = true)]
     pub sigma_orientation_deg: f64,
     /// Outlier threshold (Mahalanobis distance of a pose from the fit without it); only
     /// with 5 or more poses.
-    #[arg(long, default_value_t = FourPointConfig::default().outlier_sigma)]
+    #[arg(long, default_value_t = FourPointConfig::default().outlier_sigma, allow_negative_numbers = true)]
     pub outlier_sigma: f64,
     /// Estimator.
     #[arg(long, value_enum, default_value_t = MethodArg::Refined)]

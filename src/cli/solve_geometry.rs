@@ -5,6 +5,9 @@
 
 use super::{print_json, read_csv, CliError, CsvRow};
 use crate::geometry::{abb_from_rot, rot_from_abb, Pose, Rot, Vec3};
+use crate::rapid::literal::{
+    format_mm, format_pose, format_tooldata, format_wobjdata, parse_loaddata, ToolData, WobjData,
+};
 use crate::solve::{blisk, circle, edge, laser_beam, three_plane, ushape};
 use serde_json::{json, Value};
 use std::collections::BTreeMap;
@@ -25,7 +28,7 @@ pub struct EdgeArgs {
     #[arg(long)]
     pub input: PathBuf,
     /// Drop readings above this (mm), e.g. 85 for the table beside the blisk.
-    #[arg(long)]
+    #[arg(long, allow_negative_numbers = true)]
     pub threshold: Option<f64>,
 }
 
@@ -36,10 +39,17 @@ pub struct LaserBeamArgs {
     /// pose in B and the reading), at least 3 rows per station.
     #[arg(long)]
     pub input: PathBuf,
-    /// Nominal stand-off reading (mm) for the tooldata origin.
-    #[arg(long, default_value_t = 85.0)]
+    /// Nominal stand-off reading (mm) for the tooldata origin; > 0.
+    #[arg(long, default_value_t = 85.0, allow_negative_numbers = true)]
     pub standoff: f64,
+    /// The sensor's load, a RAPID `loaddata` literal, for the printed `tooldata` (the
+    /// calibration gives only the tframe). Default: the generated module's placeholder.
+    #[arg(long, default_value = DEFAULT_TLOAD)]
+    pub tload: String,
 }
+
+/// The `tload` of the generated RAPID modules' tooldata: 1 kg at 1 mm along z.
+pub const DEFAULT_TLOAD: &str = "[1,[0,0,1],[1,0,0,0],0,0,0]";
 
 /// `cellcal solve three-plane`.
 #[derive(Debug, clap::Args)]
@@ -63,7 +73,7 @@ pub struct BliskArgs {
     #[arg(long, allow_hyphen_values = true)]
     pub frame: String,
     /// The nominal inner radius (mm), to be checked within 1 mm.
-    #[arg(long)]
+    #[arg(long, allow_negative_numbers = true)]
     pub radius: Option<f64>,
 }
 
@@ -75,7 +85,7 @@ pub struct BeamsArgs {
     #[arg(long)]
     pub input: PathBuf,
     /// The rod radius (mm): with two loops, prints the recovery for each beam.
-    #[arg(long)]
+    #[arg(long, allow_negative_numbers = true)]
     pub radius: Option<f64>,
     /// The flange pose when the tip cleared, `x,y,z,q1,q2,q3,q4`: prints the tip in E by
     /// equation 13 (needs `--crossing`).
@@ -130,18 +140,19 @@ pub fn run_edge(args: &EdgeArgs) -> Result<(), CliError> {
 
 /// Runs `solve laser-beam`.
 pub fn run_laser_beam(args: &LaserBeamArgs) -> Result<(), CliError> {
-    const H: &[&str] = &["station", "x", "y", "z", "q1", "q2", "q3", "q4", "reading"];
-    let (file, rows) = read(&args.input, H, false)?;
+    if !(args.standoff.is_finite() && args.standoff > 0.0) {
+        return Err(CliError::Usage(format!(
+            "--standoff {}: must be a positive number",
+            args.standoff
+        )));
+    }
+    let tload =
+        parse_loaddata(&args.tload).map_err(|e| CliError::Usage(format!("--tload: {e}")))?;
+    let (file, rows) = read(&args.input, STATION_HEADER, false)?;
     let mut by_station: BTreeMap<i64, Vec<&CsvRow>> = BTreeMap::new();
     for row in &rows {
-        let id = row.require(0, H, &file)?;
-        if id.fract() != 0.0 {
-            return Err(CliError::Data(format!(
-                "{file}:{}: column 'station' must be an integer, found {id}",
-                row.line
-            )));
-        }
-        by_station.entry(id as i64).or_default().push(row);
+        let id = station_id(row, &file)?;
+        by_station.entry(id).or_default().push(row);
     }
     let mut stations = Vec::new();
     let mut circles = Vec::new();
@@ -158,11 +169,18 @@ pub fn run_laser_beam(args: &LaserBeamArgs) -> Result<(), CliError> {
     };
     let tool = laser_beam::solve_laser_tool(&stations, &cfg).map_err(|e| data(&file, e))?;
     let tframe = tool.tooldata_pose(args.standoff);
+    let tooldata = ToolData {
+        robhold: true,
+        tframe,
+        tload,
+    };
     print_json(&json!({
         "origin_e": v3(&tool.origin_e),
         "dir_e": v3(&tool.dir_e),
         "standoff_mm": tool.standoff_mm,
         "tframe": pose_json(&tframe),
+        "tframe_literal": format_pose(&tframe),
+        "tooldata": format_tooldata(&tooldata),
         "origin_sigma_mm": tool.origin_sigma_mm,
         "dir_sigma_deg": tool.dir_sigma_deg,
         "scale_error": tool.scale_error,
@@ -198,6 +216,8 @@ pub fn run_three_plane(args: &ThreePlaneArgs) -> Result<(), CliError> {
         .map_err(|e| data(&file, e))?;
     print_json(&json!({
         "frame": pose_json(&r.frame),
+        "frame_literal": format_pose(&r.frame),
+        "wobjdata": format_wobjdata(&fixed_wobj(r.frame)),
         "correction": pose_json(&r.correction),
         "corner": v3(&r.corner),
         "nominal_corner": v3(&r.nominal_corner),
@@ -228,6 +248,8 @@ pub fn run_blisk(args: &BliskArgs) -> Result<(), CliError> {
     let r = blisk::solve(&points, &nominal, &cfg).map_err(|e| data(&file, e))?;
     print_json(&json!({
         "frame": pose_json(&r.frame),
+        "frame_literal": format_pose(&r.frame),
+        "wobjdata": format_wobjdata(&fixed_wobj(r.frame)),
         "circle": circle_json(&r.circle),
         "tilt_deg": r.tilt_deg,
         "offset_mm": r.offset_mm,
@@ -317,16 +339,55 @@ fn data(file: &str, e: impl std::fmt::Display) -> CliError {
     CliError::Data(format!("{file}: {e}"))
 }
 
-/// An edge error, with sample indices turned into the file's line numbers.
+/// An edge error, with sample indices (and the run's end positions) turned into the
+/// file's line numbers.
 fn edge_error(file: &str, rows: &[CsvRow], e: edge::EdgeError) -> CliError {
     use edge::EdgeError as E;
     let line = |i: usize| rows.get(i).map_or(0, |r| r.line);
+    let line_of_s = |s: f64| {
+        rows.iter()
+            .find(|r| r.cells[0] == Some(s))
+            .map_or(0, |r| r.line)
+    };
     match e {
         E::NotMonotonic { index } => CliError::Data(format!(
             "{file}:{}: column 's' must be strictly monotonic (travel order)",
             line(index)
         )),
+        E::NoEdge {
+            slope_change,
+            min,
+            five_sigma,
+            first,
+            last,
+        } => CliError::Data(format!(
+            "{file}: no edge: the slope changes by only {slope_change:.4} (need {min:.4} and \
+             5σ = {five_sigma:.4}) in the stable run on lines {}..={}",
+            line(first),
+            line(last)
+        )),
+        E::EdgeOutsideRun { edge_s, from, to } => CliError::Data(format!(
+            "{file}: the fitted lines meet at s = {}, outside the stable run s = {}..{} on \
+             lines {}..={}",
+            format_mm(edge_s),
+            format_mm(from),
+            format_mm(to),
+            line_of_s(from),
+            line_of_s(to)
+        )),
         other => data(file, other),
+    }
+}
+
+/// A fixed work object (`robhold` FALSE, `ufprog` TRUE, no mechanical unit) whose user
+/// frame is `uframe` and whose object frame is the identity.
+fn fixed_wobj(uframe: Pose) -> WobjData {
+    WobjData {
+        robhold: false,
+        ufprog: true,
+        ufmec: String::new(),
+        uframe,
+        oframe: Pose::identity(),
     }
 }
 
@@ -360,6 +421,24 @@ fn integer_in(
         })
 }
 
+/// The CSV header of `solve laser-beam`.
+const STATION_HEADER: &[&str] = &["station", "x", "y", "z", "q1", "q2", "q3", "q4", "reading"];
+
+/// Station numbers must be integers this small, so that each is exact as an `f64`.
+const MAX_STATION_ID: f64 = 9_007_199_254_740_992.0; // 2^53
+
+/// A row's station number: an integer of magnitude ≤ 2^53.
+fn station_id(row: &CsvRow, file: &str) -> Result<i64, CliError> {
+    let id = row.require(0, STATION_HEADER, file)?;
+    if id.fract() != 0.0 || id.abs() > MAX_STATION_ID {
+        return Err(CliError::Data(format!(
+            "{file}:{}: column 'station' must be an integer of magnitude at most 2^53, found {id}",
+            row.line
+        )));
+    }
+    Ok(id as i64)
+}
+
 /// One station: the circle through its edge-hit flange positions; one orientation and
 /// one reading (within the procedure's 0.02 mm) required.
 fn station_from_rows(
@@ -367,7 +446,7 @@ fn station_from_rows(
     rows: &[&CsvRow],
     file: &str,
 ) -> Result<(laser_beam::Station, circle::Circle3), CliError> {
-    const H: &[&str] = &["station", "x", "y", "z", "q1", "q2", "q3", "q4", "reading"];
+    const H: &[&str] = STATION_HEADER;
     let mut positions = Vec::new();
     let mut readings = Vec::new();
     let mut first_rot: Option<Rot> = None;
@@ -392,16 +471,24 @@ fn station_from_rows(
     let hi = readings.iter().copied().fold(f64::NEG_INFINITY, f64::max);
     if hi - lo > 0.1 {
         return Err(CliError::Data(format!(
-            "{file}: station {id}: readings spread over {:.3} mm (must agree within 0.1 mm)",
-            hi - lo
+            "{file}: station {id}: readings spread over {} mm (must agree within 0.1 mm)",
+            format_mm(hi - lo)
         )));
     }
     let circle = circle::fit_circle(&positions)
         .map_err(|e| CliError::Data(format!("{file}: station {id}: {e}")))?;
+    let c = circle.center;
+    if !(c.x.is_finite() && c.y.is_finite() && c.z.is_finite()) {
+        return Err(CliError::Data(format!(
+            "{file}: station {id}: the circle centre is out of numerical range"
+        )));
+    }
+    // Offsets from the smallest reading cannot overflow, where a plain sum could.
+    let spread: f64 = readings.iter().map(|r| r - lo).sum();
     let station = laser_beam::Station {
         rot: first_rot.unwrap_or_else(Rot::identity),
-        centre_flange: circle.center,
-        reading_mm: readings.iter().sum::<f64>() / readings.len() as f64,
+        centre_flange: c,
+        reading_mm: lo + spread / readings.len() as f64,
     };
     Ok((station, circle))
 }

@@ -164,8 +164,9 @@ pub struct WobjData {
 
 // ---------------------------------------------------------------- formatting
 
-/// A millimetre value with 3 decimals, never `-0.000`.
-fn fmt_mm(v: f64) -> String {
+/// A millimetre value with 3 decimals, never `-0.000`: at most 9 characters for
+/// |v| < 9999.9995 (`-9999.999`).
+pub fn format_mm(v: f64) -> String {
     fmt_fixed(v, 3)
 }
 
@@ -181,7 +182,7 @@ fn fmt_fixed(v: f64, decimals: usize) -> String {
 /// `pos` as `[x,y,z]` with 3 decimals. Length: `4 + Σ len(x)`; for |x| < 10 000 mm at most
 /// 9 characters each (`-9999.999`), so at most **31** characters.
 pub fn format_pos(p: &Vec3) -> String {
-    format!("[{},{},{}]", fmt_mm(p.x), fmt_mm(p.y), fmt_mm(p.z))
+    format!("[{},{},{}]", format_mm(p.x), format_mm(p.y), format_mm(p.z))
 }
 
 /// `orient` as `[q1,q2,q3,q4]` (w first, canonical sign) with 6 decimals: at most
@@ -216,7 +217,7 @@ fn fmt_extax(v: f64) -> String {
     if v >= EXTAX_UNUSED_THRESHOLD {
         "9E+09".to_string()
     } else {
-        fmt_mm(v)
+        format_mm(v)
     }
 }
 
