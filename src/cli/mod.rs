@@ -293,10 +293,66 @@ mod tests {
         assert_eq!(rows[0].cells, vec![Some(1.0), None, None]);
     }
 
+    #[test]
+    fn a_leading_bom_is_not_part_of_the_header() {
+        let rows = parse_csv("\u{feff}x,y,z\n1,2,3\n", "f", H, false).unwrap();
+        assert_eq!(rows[0].cells, vec![Some(1.0), Some(2.0), Some(3.0)]);
+        assert_eq!(rows[0].line, 2);
+    }
+
+    #[test]
+    fn non_utf8_names_the_line_and_column_of_the_first_bad_byte() {
+        let e = text_of(b"x,y,z\n1,2,3\n\xc3\xa91,\xff\xfe,0\n".to_vec(), "f.csv").unwrap_err();
+        assert_eq!(e.exit_code(), EXIT_DATA);
+        assert_eq!(
+            e.to_string(),
+            "f.csv:3: not valid UTF-8 (byte 0xff at column 4)"
+        );
+        let e = text_of(b"\x80".to_vec(), "f.csv").unwrap_err();
+        assert!(e.to_string().starts_with("f.csv:1: "), "{e}");
+    }
+
+    #[test]
+    fn a_missing_file_or_a_directory_is_no_input() {
+        let dir = tempfile::tempdir().unwrap();
+        for path in [dir.path().to_path_buf(), dir.path().join("none.csv")] {
+            let e = read_input(&path).unwrap_err();
+            assert_eq!(e.exit_code(), EXIT_NOINPUT, "{e}");
+            assert!(
+                e.to_string().starts_with(&path.display().to_string()),
+                "{e}"
+            );
+        }
+        let file = dir.path().join("ok.csv");
+        std::fs::write(&file, "x,y,z\n").unwrap();
+        assert_eq!(read_input(&file).unwrap(), "x,y,z\n");
+    }
+
+    #[test]
+    fn json_never_shows_a_negative_zero() {
+        let mut v = serde_json::json!({"a": -0.0, "b": [1.0, -0.0, {"c": -0.0}], "d": -1.5});
+        clear_negative_zeros(&mut v);
+        assert_eq!(
+            v.to_string(),
+            r#"{"a":0.0,"b":[1.0,0.0,{"c":0.0}],"d":-1.5}"#
+        );
+    }
+
     proptest! {
         #[test]
         fn never_panics(text in "\\PC{0,200}") {
             let _ = parse_csv(&text, "f", H, true);
+        }
+
+        #[test]
+        fn any_bytes_are_text_or_an_error_naming_a_line(bytes in proptest::collection::vec(any::<u8>(), 0..200)) {
+            match text_of(bytes.clone(), "f") {
+                Ok(text) => prop_assert_eq!(text.as_bytes(), &bytes[..]),
+                Err(e) => {
+                    prop_assert_eq!(e.exit_code(), EXIT_DATA);
+                    prop_assert!(e.to_string().starts_with("f:"), "{}", e);
+                }
+            }
         }
     }
 }

@@ -544,3 +544,197 @@ fn circle_json(c: &circle::Circle3) -> Value {
         "normal_sigma_deg": c.normal_sigma_deg,
     })
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use proptest::prelude::*;
+
+    fn row(line: usize, cells: &[f64]) -> CsvRow {
+        CsvRow {
+            line,
+            cells: cells.iter().copied().map(Some).collect(),
+        }
+    }
+
+    #[test]
+    fn edge_errors_name_file_lines_not_sample_indices() {
+        let rows: Vec<CsvRow> = (0..3).map(|i| row(5 + i, &[i as f64, 85.0])).collect();
+        let e = edge_error(
+            "f.csv",
+            &rows,
+            edge::EdgeError::NoEdge {
+                slope_change: 0.0,
+                min: 0.1,
+                five_sigma: 0.01,
+                first: 0,
+                last: 2,
+            },
+        );
+        assert_eq!(e.exit_code(), super::super::EXIT_DATA);
+        let text = e.to_string();
+        assert!(
+            text.contains("lines 5..=7") && !text.contains("sample"),
+            "{text}"
+        );
+        let e = edge_error(
+            "f.csv",
+            &rows,
+            edge::EdgeError::EdgeOutsideRun {
+                edge_s: -0.0001,
+                from: 1.0,
+                to: 2.0,
+            },
+        );
+        let text = e.to_string();
+        assert!(text.contains("lines 6..=7"), "{text}");
+        assert!(
+            text.contains("s = 0.000,") && !text.contains("-0.000"),
+            "{text}"
+        );
+    }
+
+    #[test]
+    fn flag_parsers_name_the_flag() {
+        let p = parse_pose("1, -2,3,1,0,0,0", "--frame").unwrap();
+        assert_eq!(p.trans, Vec3::new(1.0, -2.0, 3.0));
+        for bad in [
+            "",
+            "1,2,3",
+            "1,2,3,1,0,0,0,9",
+            "1,2,3,1,0,0,nan",
+            "1,2,3,2,0,0,0",
+        ] {
+            let e = parse_pose(bad, "--frame").unwrap_err();
+            assert_eq!(e.exit_code(), super::super::EXIT_USAGE);
+            assert!(e.to_string().contains("--frame"), "{e}");
+        }
+        assert!(parse_vec3("1,2,inf", "--crossing").is_err());
+    }
+
+    #[test]
+    fn station_numbers_must_be_exact_integers() {
+        assert_eq!(station_id(&row(2, &[-3.0]), "f").unwrap(), -3);
+        for bad in [0.5, 1e300, -1e17] {
+            let e = station_id(&row(4, &[bad]), "f").unwrap_err();
+            assert!(e.to_string().starts_with("f:4: column 'station'"), "{e}");
+        }
+    }
+
+    #[test]
+    fn a_huge_reading_mean_does_not_overflow() {
+        let big = f64::MAX / 2.0;
+        let rows: Vec<CsvRow> = [[20.0, 0.0], [0.0, 20.0], [-20.0, 0.0]]
+            .iter()
+            .enumerate()
+            .map(|(i, p)| {
+                row(
+                    i + 2,
+                    &[0.0, p[0], p[1], 0.0, 1.0, 0.0, 0.0, 0.0, big * 1.5],
+                )
+            })
+            .collect();
+        let refs: Vec<&CsvRow> = rows.iter().collect();
+        let (station, _) = station_from_rows(0, &refs, "f").unwrap();
+        assert_eq!(station.reading_mm, big * 1.5);
+    }
+
+    /// Finite values from every scale: tiny, ordinary, huge.
+    fn finite() -> impl Strategy<Value = f64> {
+        prop_oneof![
+            -1e3..1e3f64,
+            any::<f64>().prop_filter("finite", |v| v.is_finite()),
+            Just(f64::MAX),
+            Just(-f64::MAX),
+            Just(f64::MIN_POSITIVE / 4.0),
+        ]
+    }
+
+    /// Flag text: arbitrary characters, or comma lists of numbers of any scale.
+    fn flag_text() -> impl Strategy<Value = String> {
+        prop_oneof![
+            "\\PC{0,80}",
+            "[-+0-9.eE, naif]{0,60}",
+            proptest::collection::vec(finite(), 0..9).prop_map(|v| v
+                .iter()
+                .map(|x| x.to_string())
+                .collect::<Vec<_>>()
+                .join(",")),
+        ]
+    }
+
+    proptest! {
+        #[test]
+        fn flag_parsers_never_panic_and_errors_name_the_flag(text in flag_text()) {
+            for (flag, result) in [
+                ("--frame", parse_pose(&text, "--frame").map(|p| p.trans)),
+                ("--liftoff", parse_pose(&text, "--liftoff").map(|p| p.trans)),
+                ("--crossing", parse_vec3(&text, "--crossing")),
+            ] {
+                match result {
+                    Ok(v) => prop_assert!(v.iter().all(|c| c.is_finite())),
+                    Err(e) => {
+                        prop_assert_eq!(e.exit_code(), super::super::EXIT_USAGE);
+                        prop_assert!(e.to_string().contains(flag), "{}", e);
+                    }
+                }
+            }
+            if let Ok(v) = parse_numbers(&text, 3, "--x") {
+                prop_assert_eq!(v.len(), 3);
+            }
+        }
+
+        #[test]
+        fn integer_in_accepts_only_the_allowed_values(v in prop_oneof![finite(), (-3i32..6).prop_map(f64::from)]) {
+            match integer_in(v, &[0, 1, 2], "face", 7, "f.csv") {
+                Ok(i) => prop_assert!((0..=2).contains(&i) && i as f64 == v),
+                Err(e) => {
+                    prop_assert_eq!(e.exit_code(), super::super::EXIT_DATA);
+                    prop_assert!(e.to_string().starts_with("f.csv:7: column 'face'"), "{}", e);
+                }
+            }
+        }
+
+        #[test]
+        fn station_id_never_panics(v in finite()) {
+            match station_id(&row(3, &[v]), "f.csv") {
+                Ok(id) => prop_assert_eq!(id as f64, v),
+                Err(e) => prop_assert!(e.to_string().starts_with("f.csv:3: column 'station'"), "{}", e),
+            }
+        }
+
+        #[test]
+        fn station_from_rows_never_panics(
+            cells in proptest::collection::vec(proptest::collection::vec(finite(), 9), 0..6),
+            unit_quat in proptest::bool::ANY,
+        ) {
+            let rows: Vec<CsvRow> = cells
+                .iter()
+                .enumerate()
+                .map(|(i, c)| {
+                    let mut c = c.clone();
+                    if unit_quat {
+                        c[4..8].copy_from_slice(&[1.0, 0.0, 0.0, 0.0]);
+                        c[8] = 85.0;
+                    }
+                    row(i + 2, &c)
+                })
+                .collect();
+            let refs: Vec<&CsvRow> = rows.iter().collect();
+            match station_from_rows(4, &refs, "f.csv") {
+                Ok((st, circle)) => {
+                    prop_assert!(st.centre_flange.iter().all(|c| c.is_finite()));
+                    prop_assert!(st.reading_mm.is_finite());
+                    prop_assert!(circle.radius.is_finite());
+                }
+                Err(e) => {
+                    prop_assert_eq!(e.exit_code(), super::super::EXIT_DATA);
+                    let text = e.to_string();
+                    prop_assert!(text.starts_with("f.csv:"), "{}", text);
+                    let named = text.contains("station 4") || text.split(':').nth(1).is_some_and(|l| l.parse::<usize>().is_ok());
+                    prop_assert!(named, "{}", text);
+                }
+            }
+        }
+    }
+}

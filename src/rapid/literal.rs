@@ -10,7 +10,11 @@
 //! Formatting writes millimetres with 3 decimals, quaternion components with 6, kg with 3,
 //! and unused external axes as `9E+09`; quaternions with the canonical sign of
 //! [`canonical_abb`]. RAPID strings hold at most 80 characters, so each `format_*` documents
-//! its length. Pure text in, text out; no I/O.
+//! its exact worst-case length, each bound checked by a test. The bounds hold when every
+//! mm, kg and kgm² value is below [`FORMAT_RANGE`] in magnitude (written with at most 4
+//! integer digits, 9 characters as `-9999.999`); a quaternion component takes at most 9
+//! (`-0.123456`) and `q1` at most 8, since the canonical sign makes it ≥ 0. Pure text in,
+//! text out; no I/O.
 
 use crate::geometry::{abb_from_rot, canonical_abb, Pose, Rot, Vec3, QUAT_NORM_TOLERANCE};
 use nalgebra::{Quaternion, Unit};
@@ -21,6 +25,9 @@ pub const EXTAX_UNUSED: f64 = 9e9;
 const EXTAX_UNUSED_THRESHOLD: f64 = 8.9e9;
 /// The longest string RAPID holds.
 pub const RAPID_STRING_MAX: usize = 80;
+/// The length bounds of the `format_*` functions hold for values of magnitude below this
+/// (mm, kg, kgm²): they round to at most 4 integer digits.
+pub const FORMAT_RANGE: f64 = 9999.9995;
 
 /// Why a literal could not be parsed.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -164,8 +171,8 @@ pub struct WobjData {
 
 // ---------------------------------------------------------------- formatting
 
-/// A millimetre value with 3 decimals, never `-0.000`: at most 9 characters for
-/// |v| < 9999.9995 (`-9999.999`).
+/// A millimetre value with 3 decimals, never `-0.000`: at most **9** characters
+/// (`-9999.999`) for |v| < [`FORMAT_RANGE`].
 pub fn format_mm(v: f64) -> String {
     fmt_fixed(v, 3)
 }
@@ -179,14 +186,15 @@ fn fmt_fixed(v: f64, decimals: usize) -> String {
     }
 }
 
-/// `pos` as `[x,y,z]` with 3 decimals. Length: `4 + Σ len(x)`; for |x| < 10 000 mm at most
-/// 9 characters each (`-9999.999`), so at most **31** characters.
+/// `pos` as `[x,y,z]` with 3 decimals. Length: `4 + Σ len(x)`, at most 9 characters each
+/// (`-9999.999`), so at most **31** characters for |x| < [`FORMAT_RANGE`].
 pub fn format_pos(p: &Vec3) -> String {
     format!("[{},{},{}]", format_mm(p.x), format_mm(p.y), format_mm(p.z))
 }
 
-/// `orient` as `[q1,q2,q3,q4]` (w first, canonical sign) with 6 decimals: at most
-/// 9 characters per component (`-0.123456`), so at most **41** characters.
+/// `orient` as `[q1,q2,q3,q4]` (w first, canonical sign) with 6 decimals: `q1 ≥ 0` takes
+/// at most 8 characters (`0.123456`), the others at most 9 (`-0.123456`), so at most
+/// **40** characters (`[0.500000,-0.500000,-0.500000,-0.500000]`).
 pub fn format_orient(r: &Rot) -> String {
     format_quat(abb_from_rot(r))
 }
@@ -202,13 +210,14 @@ fn format_quat(q: [f64; 4]) -> String {
     )
 }
 
-/// `pose` as `[[x,y,z],[q1,q2,q3,q4]]`: at most 31 + 41 + 3 = **75** characters for
-/// |x| < 10 000 mm, so it fits one RAPID string (80).
+/// `pose` as `[[x,y,z],[q1,q2,q3,q4]]`: at most 31 + 40 + 3 = **74** characters for
+/// |x| < [`FORMAT_RANGE`], so it fits one RAPID string (80).
 pub fn format_pose(p: &Pose) -> String {
     format!("[{},{}]", format_pos(&p.trans), format_orient(&p.rot))
 }
 
-/// `confdata` as `[cf1,cf4,cf6,cfx]`: at most 13 characters for single-digit values.
+/// `confdata` as `[cf1,cf4,cf6,cfx]`: at most **13** characters for single-digit values
+/// (|cf| ≤ 9, e.g. `[-1,-4,-1,-9]`).
 pub fn format_confdata(c: &ConfData) -> String {
     format!("[{},{},{},{}]", c.cf1, c.cf4, c.cf6, c.cfx)
 }
@@ -221,16 +230,18 @@ fn fmt_extax(v: f64) -> String {
     }
 }
 
-/// `extjoint` as `[e1,…,e6]`: 37 characters when all unused (`9E+09`).
+/// `extjoint` as `[e1,…,e6]`: each axis 5 characters when unused (`9E+09`) or at most 9,
+/// so **37** characters when all are unused and at most **61** for |e| < [`FORMAT_RANGE`].
 pub fn format_extjoint(e: &[f64; 6]) -> String {
     let parts: Vec<String> = e.iter().map(|v| fmt_extax(*v)).collect();
     format!("[{}]", parts.join(","))
 }
 
-/// `robtarget`: pose, confdata and extjoint, `[[…],[…],[…],[…]]`. Up to 31 + 41 + 13 + 37 + 5 =
-/// **127** characters (single-digit confdata): longer than one RAPID string (80), so a
-/// link that must fit 80 characters sends the pose ([`format_pose`], ≤ 75) and the
-/// confdata separately.
+/// `robtarget`: pose, confdata and extjoint, `[[…],[…],[…],[…]]`. At most
+/// 31 + 40 + 13 + 61 + 5 = **150** characters (single-digit confdata, values below
+/// [`FORMAT_RANGE`]), and **126** when every external axis is unused: longer than one
+/// RAPID string (80), so a link that must fit 80 characters sends the pose
+/// ([`format_pose`], ≤ 74) and the confdata separately.
 pub fn format_robtarget(t: &RobTarget) -> String {
     format!(
         "[{},{},{},{}]",
@@ -241,7 +252,11 @@ pub fn format_robtarget(t: &RobTarget) -> String {
     )
 }
 
-/// `loaddata` as `[mass,[cog],[aom],ix,iy,iz]`, 3 decimals: about 70 characters.
+/// `loaddata` as `[mass,[cog],[aom],ix,iy,iz]`, 3 decimals. Length: 7 + the four scalars
+/// (at most 9 each) + cog (≤ 31) + aom (≤ 40), so at most **114** characters for values
+/// below [`FORMAT_RANGE`], and at most **110** for a physical load (mass and moments ≥ 0,
+/// 8 characters each). A typical tool load `[0.500,[0.000,0.000,50.000],[1.000000,…],
+/// 0.000,0.000,0.000]` takes 84: never one RAPID string.
 pub fn format_loaddata(l: &LoadData) -> String {
     format!(
         "[{},{},{},{},{},{}]",
@@ -254,8 +269,10 @@ pub fn format_loaddata(l: &LoadData) -> String {
     )
 }
 
-/// `tooldata` as `[robhold,[tframe],[tload]]`: up to about 155 characters; send `tframe`
-/// alone ([`format_pose`], ≤ 75) when it must fit a RAPID string.
+/// `tooldata` as `[robhold,[tframe],[tload]]`: 4 + robhold (`TRUE` 4, `FALSE` 5) + tframe
+/// (≤ 74) + tload (≤ 114), so at most **197** characters for values below
+/// [`FORMAT_RANGE`], and at most **193** with a physical load; send `tframe` alone
+/// ([`format_pose`], ≤ 74) when it must fit a RAPID string.
 pub fn format_tooldata(t: &ToolData) -> String {
     format!(
         "[{},{},{}]",
@@ -265,8 +282,11 @@ pub fn format_tooldata(t: &ToolData) -> String {
     )
 }
 
-/// `wobjdata` as `[robhold,ufprog,"ufmec",[uframe],[oframe]]`: up to about 175
-/// characters; send `uframe`/`oframe` alone (≤ 75 each) when they must fit a RAPID string.
+/// `wobjdata` as `[robhold,ufprog,"ufmec",[uframe],[oframe]]`: 8 + two booleans (≤ 5
+/// each) + two poses (≤ 74 each) + `ufmec`, so at most **166 + len(ufmec)** characters
+/// for values below [`FORMAT_RANGE`] (166 for a fixed frame, `""`; at most 198 for a
+/// RAPID name of up to 32 characters); send `uframe`/`oframe` alone (≤ 74 each) when they
+/// must fit a RAPID string.
 pub fn format_wobjdata(w: &WobjData) -> String {
     format!(
         "[{},{},\"{}\",{},{}]",
@@ -746,6 +766,172 @@ mod tests {
         assert!(parse_pos("[1,2,3").is_err());
         assert!(parse_pos("").is_err());
         assert!(parse_orient("[1,0,0]").is_err());
+    }
+
+    /// The longest mm/kg value within [`FORMAT_RANGE`] and the longest canonical rotation.
+    const WORST: f64 = -9999.999;
+    fn worst_rot() -> Rot {
+        Unit::new_normalize(Quaternion::new(0.5, -0.5, -0.5, -0.5))
+    }
+    fn worst_pose() -> Pose {
+        Pose::new(Vec3::new(WORST, WORST, WORST), worst_rot())
+    }
+    fn worst_load(sign: f64) -> LoadData {
+        LoadData {
+            mass: sign * WORST,
+            cog: Vec3::new(WORST, WORST, WORST),
+            aom: worst_rot(),
+            inertia: [sign * WORST; 3],
+        }
+    }
+
+    #[test]
+    fn mm_takes_at_most_9_characters_within_the_range() {
+        assert_eq!(format_mm(-FORMAT_RANGE), "-9999.999");
+        let beyond = f64::from_bits(FORMAT_RANGE.to_bits() + 1);
+        assert_eq!(format_mm(-beyond), "-10000.000");
+    }
+
+    #[test]
+    fn pos_orient_pose_worst_cases() {
+        assert_eq!(format_pos(&Vec3::new(WORST, WORST, WORST)).len(), 31);
+        let orient = format_orient(&worst_rot());
+        assert_eq!(orient, "[0.500000,-0.500000,-0.500000,-0.500000]");
+        assert_eq!(orient.len(), 40);
+        // The opposite sign is the same rotation and is written the same.
+        let flipped = Unit::new_normalize(Quaternion::new(-0.5, 0.5, 0.5, 0.5));
+        assert_eq!(format_orient(&flipped), orient);
+        assert_eq!(format_pose(&worst_pose()).len(), 74);
+    }
+
+    #[test]
+    fn confdata_extjoint_robtarget_worst_cases() {
+        let conf = ConfData {
+            cf1: -9,
+            cf4: -9,
+            cf6: -9,
+            cfx: -9,
+        };
+        assert_eq!(format_confdata(&conf).len(), 13);
+        assert_eq!(format_extjoint(&[EXTAX_UNUSED; 6]).len(), 37);
+        assert_eq!(format_extjoint(&[WORST; 6]).len(), 61);
+        let mut t = RobTarget {
+            pose: worst_pose(),
+            robconf: conf,
+            extax: [WORST; 6],
+        };
+        assert_eq!(format_robtarget(&t).len(), 150);
+        t.extax = [EXTAX_UNUSED; 6];
+        assert_eq!(format_robtarget(&t).len(), 126);
+    }
+
+    #[test]
+    fn loaddata_worst_and_typical() {
+        assert_eq!(format_loaddata(&worst_load(1.0)).len(), 114);
+        assert_eq!(format_loaddata(&worst_load(-1.0)).len(), 110);
+        let typical = LoadData {
+            mass: 0.5,
+            cog: Vec3::new(0.0, 0.0, 50.0),
+            aom: Rot::identity(),
+            inertia: [0.0; 3],
+        };
+        assert_eq!(format_loaddata(&typical).len(), 84);
+    }
+
+    #[test]
+    fn tooldata_worst_cases() {
+        let mut t = ToolData {
+            robhold: false,
+            tframe: worst_pose(),
+            tload: worst_load(1.0),
+        };
+        assert_eq!(format_tooldata(&t).len(), 197);
+        t.tload = worst_load(-1.0);
+        assert_eq!(format_tooldata(&t).len(), 193);
+    }
+
+    #[test]
+    fn wobjdata_is_166_plus_the_unit_name() {
+        let mut w = WobjData {
+            robhold: false,
+            ufprog: false,
+            ufmec: String::new(),
+            uframe: worst_pose(),
+            oframe: worst_pose(),
+        };
+        assert_eq!(format_wobjdata(&w).len(), 166);
+        w.ufmec = "STN_1234567890123456789012345678".into();
+        assert_eq!(w.ufmec.len(), 32);
+        assert_eq!(format_wobjdata(&w).len(), 198);
+    }
+
+    fn value_in_range() -> impl Strategy<Value = f64> {
+        -FORMAT_RANGE..FORMAT_RANGE
+    }
+
+    fn rot_strategy() -> impl Strategy<Value = Rot> {
+        proptest::array::uniform4(-1.0..1.0f64)
+            .prop_filter("non-zero", |q| q.iter().any(|c| c.abs() > 1e-3))
+            .prop_map(|q| Unit::new_normalize(Quaternion::new(q[0], q[1], q[2], q[3])))
+    }
+
+    fn load_strategy() -> impl Strategy<Value = LoadData> {
+        (
+            value_in_range(),
+            proptest::array::uniform3(value_in_range()),
+            rot_strategy(),
+            proptest::array::uniform3(value_in_range()),
+        )
+            .prop_map(|(mass, cog, aom, inertia)| LoadData {
+                mass,
+                cog: Vec3::from(cog),
+                aom,
+                inertia,
+            })
+    }
+
+    fn any_pose() -> impl Strategy<Value = Pose> {
+        (proptest::array::uniform3(value_in_range()), rot_strategy())
+            .prop_map(|(t, r)| Pose::new(Vec3::from(t), r))
+    }
+
+    proptest! {
+        #[test]
+        fn lengths_stay_within_the_documented_bounds(
+            pose in any_pose(),
+            other in any_pose(),
+            load in load_strategy(),
+            cf in proptest::array::uniform4(-9i32..=9),
+            e in proptest::array::uniform6(value_in_range()),
+            flags in proptest::array::uniform2(proptest::bool::ANY),
+            ufmec in "[A-Z_0-9]{0,32}",
+        ) {
+            prop_assert!(format_pos(&pose.trans).len() <= 31);
+            prop_assert!(format_orient(&pose.rot).len() <= 40);
+            prop_assert!(format_pose(&pose).len() <= 74);
+            let robconf = ConfData { cf1: cf[0], cf4: cf[1], cf6: cf[2], cfx: cf[3] };
+            prop_assert!(format_confdata(&robconf).len() <= 13);
+            prop_assert!(format_extjoint(&e).len() <= 61);
+            let t = RobTarget { pose, robconf, extax: e };
+            prop_assert!(format_robtarget(&t).len() <= 150);
+            prop_assert!(format_loaddata(&load).len() <= 114);
+            let tool = ToolData { robhold: flags[0], tframe: pose, tload: load };
+            prop_assert!(format_tooldata(&tool).len() <= 197);
+            let w = WobjData { robhold: flags[0], ufprog: flags[1], ufmec: ufmec.clone(), uframe: pose, oframe: other };
+            prop_assert!(format_wobjdata(&w).len() <= 166 + ufmec.len());
+        }
+
+        #[test]
+        fn physical_loads_stay_within_their_bounds(load in load_strategy(), pose in any_pose()) {
+            let load = LoadData {
+                mass: load.mass.abs(),
+                inertia: load.inertia.map(f64::abs),
+                ..load
+            };
+            prop_assert!(format_loaddata(&load).len() <= 110);
+            let tool = ToolData { robhold: false, tframe: pose, tload: load };
+            prop_assert!(format_tooldata(&tool).len() <= 193);
+        }
     }
 
     fn pose_strategy() -> impl Strategy<Value = Pose> {
