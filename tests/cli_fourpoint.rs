@@ -164,7 +164,8 @@ fn too_few_poses_and_missing_file() {
     assert_eq!(out.status.code(), Some(65));
     assert!(stderr_line(&out).contains("at least 3"));
     let out = run(&["solve", "four-point", "--input", "/nonexistent/poses.csv"]);
-    assert_eq!(out.status.code(), Some(74));
+    assert_eq!(out.status.code(), Some(66));
+    assert!(stderr_line(&out).contains("/nonexistent/poses.csv"));
 }
 
 #[test]
