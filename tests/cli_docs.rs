@@ -105,7 +105,10 @@ fn close(a: &serde_json::Value, b: &serde_json::Value) -> bool {
     use serde_json::Value;
     match (a, b) {
         (Value::Number(x), Value::Number(y)) => {
-            let (x, y) = (x.as_f64().unwrap_or(f64::NAN), y.as_f64().unwrap_or(f64::NAN));
+            let (x, y) = (
+                x.as_f64().unwrap_or(f64::NAN),
+                y.as_f64().unwrap_or(f64::NAN),
+            );
             (x - y).abs() <= 1e-9 * x.abs().max(y.abs()) + 1e-12
         }
         (Value::Array(x), Value::Array(y)) => {
@@ -169,7 +172,10 @@ fn examples_are_found_with_their_continuations() {
     let text = "x\n```console\n$ cellcal solve blisk --frame 1,2 \\\n  --radius \"4\"\n{\"a\":1}\n$ cellcal plan\nok\n```\n$ cellcal not-in-a-block\n";
     let ex = examples(text);
     assert_eq!(ex.len(), 2);
-    assert_eq!(ex[0].args, ["solve", "blisk", "--frame", "1,2", "--radius", "4"]);
+    assert_eq!(
+        ex[0].args,
+        ["solve", "blisk", "--frame", "1,2", "--radius", "4"]
+    );
     assert_eq!(ex[0].expected, ["{\"a\":1}"]);
     assert_eq!(ex[0].output_lines, 4..5);
     assert_eq!(ex[1].expected, ["ok"]);

@@ -235,6 +235,42 @@ fn parse_cell(
     }
 }
 
+/// A solver's refusal of the data in `file` (exit 65), with every negative zero in its
+/// text (`-0.000`, `-0`) written without the sign.
+pub fn refusal(file: &str, reason: impl std::fmt::Display) -> CliError {
+    CliError::Data(without_negative_zeros(&format!("{file}: {reason}")))
+}
+
+/// `text` with the minus dropped from every number that is all zeros (`-0.000` → `0.000`);
+/// `-0.001`, `1e-05` and `--flag` are left alone.
+pub fn without_negative_zeros(text: &str) -> String {
+    let chars: Vec<char> = text.chars().collect();
+    let mut out = String::with_capacity(text.len());
+    for (i, c) in chars.iter().enumerate() {
+        if *c == '-' && is_negative_zero_at(&chars, i) {
+            continue;
+        }
+        out.push(*c);
+    }
+    out
+}
+
+/// Whether `chars[i]` is a minus sign starting a number made only of zeros and a point.
+fn is_negative_zero_at(chars: &[char], i: usize) -> bool {
+    let after_word = i > 0 && chars[i - 1].is_alphanumeric();
+    if after_word || chars.get(i + 1) != Some(&'0') {
+        return false;
+    }
+    let run = chars[i + 1..]
+        .iter()
+        .take_while(|c| c.is_ascii_digit() || **c == '.');
+    let mut zeros_only = true;
+    for c in run {
+        zeros_only &= *c == '0' || *c == '.';
+    }
+    zeros_only
+}
+
 /// Prints a JSON value as one line on stdout, with every `-0.0` written as `0.0`.
 pub fn print_json(value: &serde_json::Value) {
     let mut value = value.clone();
@@ -326,6 +362,25 @@ mod tests {
         let file = dir.path().join("ok.csv");
         std::fs::write(&file, "x,y,z\n").unwrap();
         assert_eq!(read_input(&file).unwrap(), "x,y,z\n");
+    }
+
+    #[test]
+    fn messages_never_show_a_negative_zero() {
+        assert_eq!(
+            without_negative_zeros("E direction [-0.000, -0.0, 1.000], -0, -0.001, 1e-05, 3-0"),
+            "E direction [0.000, 0.0, 1.000], 0, -0.001, 1e-05, 3-0"
+        );
+        assert_eq!(
+            without_negative_zeros("--frame -0.5 -00"),
+            "--frame -0.5 00"
+        );
+        assert_eq!(
+            without_negative_zeros("s = -0.000..-0.000"),
+            "s = 0.000..0.000"
+        );
+        let e = refusal("f.csv", "centre at [-0.000, 2.000]");
+        assert_eq!(e.to_string(), "f.csv: centre at [0.000, 2.000]");
+        assert_eq!(e.exit_code(), EXIT_DATA);
     }
 
     #[test]

@@ -70,7 +70,7 @@ pub fn run(args: &FourPointArgs) -> Result<(), CliError> {
         MethodArg::OneStep => fourpoint::solve_one_step(&poses),
         MethodArg::Pairwise => fourpoint::solve_pairwise(&poses),
     }
-    .map_err(|e| CliError::Data(format!("{file}: {e}")))?;
+    .map_err(|e| super::refusal(&file, e))?;
     super::print_json(&result_json(&result, &lines));
     Ok(())
 }

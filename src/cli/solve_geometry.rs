@@ -336,7 +336,7 @@ fn read(
 }
 
 fn data(file: &str, e: impl std::fmt::Display) -> CliError {
-    CliError::Data(format!("{file}: {e}"))
+    super::refusal(file, e)
 }
 
 /// An edge error, with sample indices (and the run's end positions) turned into the
@@ -475,8 +475,8 @@ fn station_from_rows(
             format_mm(hi - lo)
         )));
     }
-    let circle = circle::fit_circle(&positions)
-        .map_err(|e| CliError::Data(format!("{file}: station {id}: {e}")))?;
+    let circle =
+        circle::fit_circle(&positions).map_err(|e| data(file, format!("station {id}: {e}")))?;
     let c = circle.center;
     if !(c.x.is_finite() && c.y.is_finite() && c.z.is_finite()) {
         return Err(CliError::Data(format!(
