@@ -337,7 +337,7 @@ fn check_range(points: &[Vec3], cfg: &CircleConfig) -> Result<(), CircleError> {
         .iter()
         .map(|p| (p - centroid).norm())
         .fold(0.0, f64::max);
-    if !(scatter <= cfg.max_scatter_mm) {
+    if scatter.is_nan() || scatter > cfg.max_scatter_mm {
         return Err(out_of_range("scatter", scatter));
     }
     Ok(())

@@ -211,7 +211,7 @@ pub fn detect_edge(
     };
     for (what, values) in [("travel span", &xs), ("reading span", &ys)] {
         let span = span(values);
-        if !(span <= NUMERIC_RANGE_MM) {
+        if span.is_nan() || span > NUMERIC_RANGE_MM {
             return Err(out_of_range(what, span));
         }
     }
@@ -471,7 +471,7 @@ fn split_at_instability(
             let lo = k.saturating_sub(half);
             let hi = (k + half + 1).min(m);
             let rms = local_fit_rms(&xs[lo..hi], &ys[lo..hi]);
-            hi - lo >= 3 && !(rms <= cfg.stable_rms_mm)
+            hi - lo >= 3 && (rms.is_nan() || rms > cfg.stable_rms_mm)
         })
         .collect();
     let mut pieces = Vec::new();
