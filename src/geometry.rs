@@ -282,9 +282,14 @@ pub fn rot_with_z_along(dir: &Vec3) -> Result<Rot, GeometryError> {
     let d = unit_vector(dir, "direction")?;
     // The half-way quaternion (1 + z·d, z × d): exact near +z, where going through the
     // angle (acos of a cosine near 1) loses half the digits.
-    // Near −z the components are tiny: scaled first, so that their squares do not
-    // underflow.
-    let q = Quaternion::new(1.0 + d.z, -d.y, d.x, 0.0);
+    // Near −z, `1 + d_z` cancels: there it is `(d_x² + d_y²) / (1 − d_z)` (|d| = 1).
+    // The components are then tiny: scaled first, so that their squares do not underflow.
+    let w = if d.z >= 0.0 {
+        1.0 + d.z
+    } else {
+        (d.x * d.x + d.y * d.y) / (1.0 - d.z)
+    };
+    let q = Quaternion::new(w, -d.y, d.x, 0.0);
     let largest = q.coords.amax();
     if largest == 0.0 {
         // Antiparallel to +z: half a turn about x.
