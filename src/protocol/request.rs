@@ -10,6 +10,48 @@ use thiserror::Error;
 /// The longest name (object, tool) the protocol accepts.
 pub const MAX_NAME: usize = 32;
 
+/// The largest magnitude of a coordinate or vector component, mm (100 m: no cell is larger).
+pub const MAX_MM: f64 = 1e5;
+/// The largest magnitude of an angle, degrees.
+pub const MAX_DEG: f64 = 360.0;
+/// Controller times are ms modulo this (docs/protocol.md), so they lie in `0..MAX_T_MS`.
+pub const MAX_T_MS: f64 = 1e7;
+
+/// The kinds of numeric argument, each with the range docs/protocol.md gives it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ArgKind {
+    /// A coordinate or vector component: `|v| ≤ MAX_MM`.
+    Mm,
+    /// A length that must be positive (a radius, a stand-off): `0 < v ≤ MAX_MM`.
+    Length,
+    /// An angle: `|v| ≤ MAX_DEG`.
+    Deg,
+    /// A controller time: `0 ≤ v < MAX_T_MS`.
+    TimeMs,
+}
+
+impl ArgKind {
+    /// Whether a finite `v` lies in this kind's range.
+    pub fn contains(self, v: f64) -> bool {
+        match self {
+            ArgKind::Mm => v.abs() <= MAX_MM,
+            ArgKind::Length => v > 0.0 && v <= MAX_MM,
+            ArgKind::Deg => v.abs() <= MAX_DEG,
+            ArgKind::TimeMs => (0.0..MAX_T_MS).contains(&v),
+        }
+    }
+
+    /// The range in words, as the error quotes it.
+    pub fn range(self) -> &'static str {
+        match self {
+            ArgKind::Mm => "|mm| <= 100000",
+            ArgKind::Length => "0 < mm <= 100000",
+            ArgKind::Deg => "|deg| <= 360",
+            ArgKind::TimeMs => "0 <= ms < 10000000",
+        }
+    }
+}
+
 /// The procedures of the report, as named in `START`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 pub enum ProcedureKind {
@@ -290,6 +332,18 @@ pub enum ParseError {
         /// The argument.
         field: &'static str,
     },
+    /// A finite number outside its argument's range ([`ArgKind`]).
+    #[error("{cmd} {field}: {text} out of range ({range})")]
+    OutOfRange {
+        /// The command.
+        cmd: &'static str,
+        /// The argument.
+        field: &'static str,
+        /// The text, shortened.
+        text: String,
+        /// The range, in words.
+        range: &'static str,
+    },
     /// A name or word that is not allowed here.
     #[error("{cmd} {field}: bad name {text}")]
     BadName {
@@ -314,7 +368,9 @@ impl ParseError {
             ParseError::NotPrintable { .. } => 402,
             ParseError::UnknownCommand(_) => 403,
             ParseError::ArgCount { .. } => 404,
-            ParseError::BadNumber { .. } | ParseError::NonFinite { .. } => 405,
+            ParseError::BadNumber { .. }
+            | ParseError::NonFinite { .. }
+            | ParseError::OutOfRange { .. } => 405,
             ParseError::BadName { .. } => 406,
             ParseError::UnknownProcedure(_) => 414,
         }
@@ -384,7 +440,12 @@ fn parse_command(cmd: &str, args: &[&str]) -> Result<Request, ParseError> {
         "GET" => parse_get(args),
         "PT" => {
             let a = exact::<3>("PT", "3", args)?;
-            Ok(Request::PushPoint(numbers("PT", &["x", "y", "z"], &a)?))
+            Ok(Request::PushPoint(numbers(
+                "PT",
+                ArgKind::Mm,
+                &["x", "y", "z"],
+                &a,
+            )?))
         }
         "PS" => {
             let a = exact::<7>("PS", "7", args)?;
@@ -412,6 +473,26 @@ fn exact<'a, const N: usize>(
     })
 }
 
+/// A finite decimal number in the range of its kind.
+fn bounded(
+    cmd: &'static str,
+    field: &'static str,
+    kind: ArgKind,
+    text: &str,
+) -> Result<f64, ParseError> {
+    let v = number(cmd, field, text)?;
+    if kind.contains(v) {
+        Ok(v)
+    } else {
+        Err(ParseError::OutOfRange {
+            cmd,
+            field,
+            text: quote(text),
+            range: kind.range(),
+        })
+    }
+}
+
 /// A finite decimal number.
 pub fn number(cmd: &'static str, field: &'static str, text: &str) -> Result<f64, ParseError> {
     // Rust also reads "inf"/"nan" words; those are refused like any non-finite value.
@@ -427,14 +508,16 @@ pub fn number(cmd: &'static str, field: &'static str, text: &str) -> Result<f64,
     }
 }
 
+/// `N` numbers of one kind.
 fn numbers<const N: usize>(
     cmd: &'static str,
+    kind: ArgKind,
     fields: &[&'static str; N],
     texts: &[&str; N],
 ) -> Result<[f64; N], ParseError> {
     let mut out = [0.0; N];
     for ((slot, field), text) in out.iter_mut().zip(fields).zip(texts) {
-        *slot = number(cmd, field, text)?;
+        *slot = bounded(cmd, field, kind, text)?;
     }
     Ok(out)
 }
@@ -447,9 +530,14 @@ fn count(cmd: &'static str, field: &'static str, text: &str) -> Result<u32, Pars
     })
 }
 
+/// A position (mm) and a quaternion, whose norm the geometry checks (`ERR 406`).
 fn pose_args(cmd: &'static str, a: &[&str; 7]) -> Result<([f64; 3], [f64; 4]), ParseError> {
-    let v = numbers(cmd, &["x", "y", "z", "q1", "q2", "q3", "q4"], a)?;
-    Ok(([v[0], v[1], v[2]], [v[3], v[4], v[5], v[6]]))
+    let pos = numbers(cmd, ArgKind::Mm, &["x", "y", "z"], &[a[0], a[1], a[2]])?;
+    let mut quat = [0.0; 4];
+    for ((slot, field), text) in quat.iter_mut().zip(["q1", "q2", "q3", "q4"]).zip(&a[3..]) {
+        *slot = number(cmd, field, text)?;
+    }
+    Ok((pos, quat))
 }
 
 fn parse_pose_sample(args: &[&str]) -> Result<Request, ParseError> {
@@ -461,15 +549,7 @@ fn parse_pose_sample(args: &[&str]) -> Result<Request, ParseError> {
 }
 
 fn time(cmd: &'static str, text: &str) -> Result<f64, ParseError> {
-    let t = number(cmd, "t", text)?;
-    if t < 0.0 {
-        return Err(ParseError::BadNumber {
-            cmd,
-            field: "t",
-            text: quote(text),
-        });
-    }
-    Ok(t)
+    bounded(cmd, "t", ArgKind::TimeMs, text)
 }
 
 fn parse_edge(args: &[&str]) -> Result<Request, ParseError> {
@@ -563,16 +643,21 @@ fn parse_nom(args: &[&str]) -> Result<Nominal, ParseError> {
             Ok(Nominal::Point {
                 face: count("NOM", "face", f)?,
                 index: count("NOM", "i", i)?,
-                pos: numbers("NOM", &["x", "y", "z"], &[x, y, z])?,
+                pos: numbers("NOM", ArgKind::Mm, &["x", "y", "z"], &[x, y, z])?,
             })
         }
         "RADIUS" => {
             let [r] = exact::<1>("NOM", "RADIUS + 1", rest)?;
-            Ok(Nominal::Radius(number("NOM", "radius", r)?))
+            Ok(Nominal::Radius(bounded("NOM", "radius", ArgKind::Length, r)?))
         }
         "STANDOFF" => {
             let [r] = exact::<1>("NOM", "STANDOFF + 1", rest)?;
-            Ok(Nominal::Standoff(number("NOM", "standoff", r)?))
+            Ok(Nominal::Standoff(bounded(
+                "NOM",
+                "standoff",
+                ArgKind::Length,
+                r,
+            )?))
         }
         "MOUNT" => {
             let [m] = exact::<1>("NOM", "MOUNT + 1", rest)?;
@@ -651,13 +736,18 @@ fn parse_calc(args: &[&str]) -> Result<CalcOp, ParseError> {
         "TCP" => exact::<0>("CALC", "TCP + 0", rest).map(|_| CalcOp::Tcp),
         "ORIENT" => {
             let a = exact::<3>("CALC", "ORIENT + 3", rest)?;
-            Ok(CalcOp::Orient(numbers("CALC", &["vx", "vy", "vz"], &a)?))
+            Ok(CalcOp::Orient(numbers(
+                "CALC",
+                ArgKind::Mm,
+                &["vx", "vy", "vz"],
+                &a,
+            )?))
         }
         "RECOVERY" => {
             let [a, r] = exact::<2>("CALC", "RECOVERY + 2", rest)?;
             Ok(CalcOp::Recovery {
-                angle_deg: number("CALC", "angle", a)?,
-                radius_mm: number("CALC", "radius", r)?,
+                angle_deg: bounded("CALC", "angle", ArgKind::Deg, a)?,
+                radius_mm: bounded("CALC", "radius", ArgKind::Length, r)?,
             })
         }
         other => Err(ParseError::BadName {
@@ -750,7 +840,71 @@ mod tests {
         );
     }
 
+    #[test]
+    fn out_of_range_numbers_are_refused_naming_the_argument() {
+        for (line, names) in [
+            ("CALC RECOVERY 0 1e300", "CALC radius: 1e300 out of range (0 < mm <= 100000)"),
+            ("CALC RECOVERY 1e300 5", "CALC angle: 1e300 out of range (|deg| <= 360)"),
+            ("CALC RECOVERY 361 5", "CALC angle"),
+            ("CALC RECOVERY 80 0", "CALC radius"),
+            ("CALC RECOVERY 80 -5", "CALC radius"),
+            ("CALC ORIENT 0 1e300 0", "CALC vy: 1e300 out of range (|mm| <= 100000)"),
+            ("CALC ORIENT 1e155 1e155 0", "CALC vx"),
+            ("PT 0 0 100000.001", "PT z"),
+            ("PS 0 -2e5 0 1 0 0 0", "PS y"),
+            ("P 1 1e6 0 0 1 0 0 0", "P x"),
+            ("P 1e7 0 0 0 1 0 0 0", "P t: 1e7 out of range (0 <= ms < 10000000)"),
+            ("P -1 0 0 0 1 0 0 0", "P t"),
+            ("E 10000000 1 1", "E t"),
+            ("NOM FRAME 0 0 1e9 1 0 0 0", "NOM z"),
+            ("NOM PT 1 1 0 -100001 0", "NOM y"),
+            ("NOM RADIUS 0", "NOM radius"),
+            ("NOM RADIUS 1e6", "NOM radius"),
+            ("NOM STANDOFF -85", "NOM standoff"),
+        ] {
+            let e = parse(line).unwrap_err();
+            assert_eq!(e.code(), 405, "{line}: {e}");
+            assert!(e.to_string().contains(names), "{line}: {e}");
+            assert!(e.to_string().len() < 70, "{line}: {e}");
+        }
+    }
+
+    #[test]
+    fn the_range_edges_are_accepted() {
+        for line in [
+            "PT 100000 -100000 0",
+            "P 0 0 0 0 1 0 0 0",
+            "P 9999999.999 0 0 0 1 0 0 0",
+            "CALC RECOVERY -360 100000",
+            "CALC RECOVERY 360 1E-05",
+            "CALC ORIENT -100000 0 1e-300",
+            "NOM RADIUS 100000",
+            "E 0 2 0",
+        ] {
+            assert!(parse(line).is_ok(), "{line}: {:?}", parse(line));
+        }
+    }
+
     proptest! {
+        #[test]
+        fn each_kind_accepts_exactly_its_range(mantissa in -10f64..10.0, exp in -320i32..300) {
+            let v = mantissa * 10f64.powi(exp);
+            for (line, kind) in [
+                (format!("PT 0 {v:e} 0"), ArgKind::Mm),
+                (format!("NOM RADIUS {v:e}"), ArgKind::Length),
+                (format!("CALC RECOVERY {v:e} 5"), ArgKind::Deg),
+                (format!("E {v:e} 1 1"), ArgKind::TimeMs),
+            ] {
+                match parse(&line) {
+                    Ok(_) => prop_assert!(kind.contains(v), "{} accepted", line),
+                    Err(e) => {
+                        prop_assert!(!kind.contains(v), "{} refused: {}", line, e);
+                        prop_assert_eq!(e.code(), 405);
+                    }
+                }
+            }
+        }
+
         #[test]
         fn never_panics_on_printable_ascii(line in "[ -~]{0,100}") {
             let _ = parse(&line);
