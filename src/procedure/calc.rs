@@ -3,22 +3,27 @@
 //! equation 12 (3), four-point TCP (4).
 //!
 //! Pure: the stacks live in the session's engine; no I/O. Bad geometry is refused with
-//! the reason, never answered with a number.
+//! the reason, never answered with a number: a result that is not finite, lies outside
+//! the protocol's coordinate range ([`MAX_MM`]) or (for `ORIENT`) does not put z along the
+//! vector is `ERR 422` naming the result, never `OK` and never `ERR 500`.
 
 use super::common::refused;
 use super::config::ProcedureConfig;
-use crate::geometry::{rot_with_z_along, Pose, Vec3};
+use crate::geometry::{abb_from_rot, rot_with_z_along, Pose, Rot, Vec3};
 use crate::protocol::reply::{figure, ErrorReply};
-use crate::protocol::request::CalcOp;
+use crate::protocol::request::{CalcOp, MAX_MM};
 use crate::rapid::literal::{format_orient, format_pos};
 use crate::record::Quality;
 use crate::solve::circle::fit_circle;
-use crate::solve::fourpoint::{self, FourPointConfig};
+use crate::solve::fourpoint::{self, FourPointConfig, FourPointError};
 use crate::solve::ushape;
 use std::collections::BTreeMap;
 
 /// Most points or poses a stack holds.
 pub const STACK_MAX: usize = 64;
+
+/// How far a result quaternion's norm, and its z axis from the vector, may be off.
+const UNIT_TOLERANCE: f64 = 1e-9;
 
 /// The two stacks.
 #[derive(Debug, Default, Clone)]
@@ -74,6 +79,8 @@ impl Calculator {
             CalcOp::Circle => {
                 let c =
                     fit_circle(&self.points).map_err(|e| refused(format!("CALC CIRCLE: {e}")))?;
+                pos_in_range("CIRCLE", "centre", &c.center)?;
+                length_in_range("CIRCLE", "radius", c.radius)?;
                 let body = format_pos(&c.center);
                 literals.insert("centre".to_string(), body.clone());
                 literals.insert("radius".to_string(), figure(c.radius));
@@ -97,8 +104,10 @@ impl Calculator {
                 ))
             }
             CalcOp::Orient(v) => {
-                let r = rot_with_z_along(&Vec3::new(v[0], v[1], v[2]))
-                    .map_err(|e| refused(format!("CALC ORIENT: {e}")))?;
+                let v = Vec3::new(v[0], v[1], v[2]);
+                let r =
+                    rot_with_z_along(&v).map_err(|e| refused(format!("CALC ORIENT: {e}")))?;
+                z_along(&r, &v)?;
                 let body = format_orient(&r);
                 literals.insert("orient".to_string(), body.clone());
                 Ok((
@@ -115,6 +124,7 @@ impl Calculator {
             } => {
                 let recovery = ushape::recovery_eq12(angle_deg, radius_mm)
                     .map_err(|e| refused(format!("CALC RECOVERY: {e}")))?;
+                length_in_range("RECOVERY", "recovery", recovery.abs())?;
                 let body = figure(recovery);
                 literals.insert("recovery".to_string(), body.clone());
                 Ok((
@@ -130,7 +140,9 @@ impl Calculator {
                     sigma_position_mm: config.robot_sigma_mm.max(1e-6),
                     ..FourPointConfig::default()
                 };
-                let fp = fourpoint::solve(&self.poses, &cfg).map_err(refused)?;
+                let fp = fourpoint::solve(&self.poses, &cfg).map_err(tcp_refused)?;
+                pos_in_range("TCP", "tcp", &fp.tcp)?;
+                pos_in_range("TCP", "fixed point", &fp.fixed_point)?;
                 let body = format_pos(&fp.tcp);
                 literals.insert("tcp".to_string(), body.clone());
                 literals.insert("fixed_point".to_string(), format_pos(&fp.fixed_point));
@@ -151,6 +163,52 @@ impl Calculator {
                 ))
             }
         }
+    }
+}
+
+/// Refuses a result position the protocol cannot carry: not finite, or a coordinate
+/// beyond [`MAX_MM`] (the data cannot have determined it; it would not fit a reply).
+fn pos_in_range(op: &str, what: &str, p: &Vec3) -> Result<(), ErrorReply> {
+    if p.iter().all(|c| c.is_finite() && c.abs() <= MAX_MM) {
+        Ok(())
+    } else {
+        Err(refused(format!(
+            "CALC {op}: {what} out of range (|mm| <= 100000)"
+        )))
+    }
+}
+
+/// Refuses a result length that is not finite or beyond [`MAX_MM`].
+fn length_in_range(op: &str, what: &str, v: f64) -> Result<(), ErrorReply> {
+    pos_in_range(op, what, &Vec3::new(v, 0.0, 0.0))
+}
+
+/// Refuses an orientation whose quaternion is not unit-norm or whose z axis is not along
+/// `v`: a numerical failure must not leave as a frame.
+fn z_along(r: &Rot, v: &Vec3) -> Result<(), ErrorReply> {
+    let q = abb_from_rot(r);
+    let norm = q.iter().map(|c| c * c).sum::<f64>().sqrt();
+    // Scaled by the largest component first, so that no square overflows or vanishes.
+    let scale = v.amax();
+    let dir = (v / scale).normalize();
+    let cos = (r * Vec3::z()).dot(&dir);
+    if norm.is_finite() && (norm - 1.0).abs() < UNIT_TOLERANCE && cos > 1.0 - UNIT_TOLERANCE {
+        Ok(())
+    } else {
+        Err(refused(
+            "CALC ORIENT: no orientation found for the vector (numerical range)",
+        ))
+    }
+}
+
+/// The four-point solver's refusal, in words that fit one reply.
+fn tcp_refused(e: FourPointError) -> ErrorReply {
+    match e {
+        FourPointError::Unobservable { direction: d, .. } => refused(format!(
+            "CALC TCP: unobservable along E [{:.3},{:.3},{:.3}]; tilt more axes",
+            d.x, d.y, d.z
+        )),
+        other => refused(other),
     }
 }
 
@@ -199,5 +257,51 @@ mod tests {
         let (body, _) = c.calc(op(90.0, 5.0), &cfg).unwrap();
         assert!(body.parse::<f64>().unwrap().abs() < 1e-9, "{body}");
         assert_eq!(c.calc(op(60.0, 0.0), &cfg).unwrap_err().code, 422);
+    }
+
+    #[test]
+    fn orient_puts_z_along_the_vector_or_refuses() {
+        let c = Calculator::default();
+        let cfg = ProcedureConfig::default();
+        let (body, _) = c.calc(CalcOp::Orient([0.0, 1e5, 0.0]), &cfg).unwrap();
+        assert_eq!(body, "[0.707107,-0.707107,0.000000,0.000000]");
+        for v in [[0.0, 1e300, 0.0], [1e155, 1e155, 0.0], [-1e308, 0.0, 1e308]] {
+            match c.calc(CalcOp::Orient(v), &cfg) {
+                Ok((body, _)) => {
+                    let want = c.calc(CalcOp::Orient(v.map(|x| x / 1e300)), &cfg);
+                    assert_eq!(Ok(body.clone()), want.map(|w| w.0), "{v:?}: {body}");
+                }
+                Err(e) => assert_eq!(e.code, 422, "{v:?}: {e:?}"),
+            }
+        }
+    }
+
+    #[test]
+    fn a_result_outside_the_coordinate_range_is_refused() {
+        let mut c = Calculator::default();
+        // A good arc of radius 200 m: every point is in range, the centre is not.
+        let r = 2e5f64;
+        for a in [-0.5f64, 0.0, 0.5] {
+            c.push_point([r * a.sin(), r * a.cos() - r, 0.0]).unwrap();
+        }
+        let e = c
+            .calc(CalcOp::Circle, &ProcedureConfig::default())
+            .unwrap_err();
+        assert_eq!(e.code, 422);
+        assert_eq!(e.reason, "CALC CIRCLE: centre out of range (|mm| <= 100000)");
+    }
+
+    #[test]
+    fn an_unobservable_tcp_says_so_within_one_reply() {
+        let mut c = Calculator::default();
+        let p = crate::solve::fourpoint::table5_poses()[0];
+        for _ in 0..4 {
+            let q = p.quat_abb();
+            c.push_pose([p.trans.x, p.trans.y, p.trans.z], q).unwrap();
+        }
+        let e = c.calc(CalcOp::Tcp, &ProcedureConfig::default()).unwrap_err();
+        assert_eq!(e.code, 422);
+        assert!(e.reason.starts_with("CALC TCP: unobservable along E ["), "{e:?}");
+        assert!(e.line().ends_with("; tilt more axes"), "{}", e.line());
     }
 }
