@@ -9,9 +9,18 @@
 //! accept a non-finite number, and keep its buffers bounded. The corpus itself is replayed
 //! first: `ok_*` entries must be accepted and `err_*` entries refused.
 //!
+//! **No unbounded allocation**: a counting `#[global_allocator]` (per thread) measures the
+//! most bytes held while one input is checked; above `c·len + K` (per parser, see each
+//! `fuzz_*` test: `c` 8–64 bytes per input byte, `K` 4–32 KiB) the test fails naming the
+//! input. **No hang**: the inputs are checked on a worker thread under a watchdog; an
+//! input still running after [`HANG_LIMIT_S`] (2 s, a hang detector, not a speed target)
+//! fails the test naming the input. Both clauses have a test that they fire.
+//!
 //! Inputs per parser: `CELLCAL_FUZZ_INPUTS` (default 200 000 in release, 20 000 in debug);
-//! seed: `CELLCAL_FUZZ_SEED`. Each test prints the count it tried (`--nocapture`).
-//! This file must not touch the network or write files.
+//! seed: `CELLCAL_FUZZ_SEED`. Each test prints the count it tried, its time, its slowest
+//! input and its peak allocation (`--nocapture`). The count bounds the CI time: about 7 s
+//! for all parsers in release on the 2-core build machine, 2 s of watchdog at most on
+//! top if one input hangs. This file must not touch the network or write files.
 
 use bytes::BytesMut;
 use cellcal::cli::parse_csv;
@@ -25,6 +34,9 @@ use cellcal::sensor::Reading;
 use cellcal::shell::clock::monotonic_now;
 use std::panic::{catch_unwind, AssertUnwindSafe};
 use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicI64, AtomicUsize, Ordering};
+use std::sync::{mpsc, Arc};
+use std::time::Duration;
 use tokio_util::codec::Decoder;
 
 /// xorshift64*: small, seeded, reproducible.
@@ -218,32 +230,303 @@ fn seed(parser_salt: u64) -> u64 {
     base ^ parser_salt.wrapping_mul(0x9E37_79B9_7F4A_7C15)
 }
 
-/// Runs `check` on the corpus replay and on `n` mutated inputs; a panic or a failed
-/// invariant stops the test with the input that caused it, escaped.
-fn fuzz(parser: &str, salt: u64, max_len: usize, check: impl Fn(&[u8]) -> Result<(), String>) {
-    let corpus: Vec<Vec<u8>> = load_corpus(parser).into_iter().map(|(_, b)| b).collect();
-    let n = inputs_per_parser();
-    let mut rng = Rng::new(seed(salt));
-    let started = monotonic_now();
-    let mut longest = 0;
-    for i in 0..n {
-        let input = mutate(&mut rng, &corpus, max_len);
-        let t0 = monotonic_now();
-        let outcome = catch_unwind(AssertUnwindSafe(|| check(&input)));
-        longest = longest.max(monotonic_now() - t0);
-        let show = input.escape_ascii().to_string();
-        match outcome {
-            Ok(Ok(())) => {}
-            Ok(Err(why)) => panic!("{parser}: input {i} {show:?}: {why}"),
-            Err(_) => panic!("{parser}: input {i} {show:?} panicked"),
+/// How many bytes checking one input may allocate at its peak: `per_byte · len + fixed`.
+#[derive(Debug, Clone, Copy)]
+struct AllocBound {
+    /// `c`: bytes per input byte.
+    per_byte: usize,
+    /// `K`: bytes for any input.
+    fixed: usize,
+}
+
+impl AllocBound {
+    fn limit(self, len: usize) -> usize {
+        self.per_byte * len + self.fixed
+    }
+}
+
+/// One input may take this long before the watchdog calls it a hang (a hang detector,
+/// not a speed target: the slowest input takes about 1 ms).
+const HANG_LIMIT_S: f64 = 2.0;
+
+/// One fuzz target: its corpus directory, seed salt, longest input and allocation bound.
+#[derive(Debug, Clone, Copy)]
+struct Target {
+    parser: &'static str,
+    salt: u64,
+    max_len: usize,
+    alloc: AllocBound,
+}
+
+/// What a finished fuzz run saw.
+struct Summary {
+    corpus: usize,
+    longest_ns: i64,
+    peak_bytes: usize,
+    peak_len: usize,
+}
+
+/// Bytes held by this thread and the most held since [`measure_peak`] began. Per
+/// thread, so that the tests running in parallel do not count each other.
+mod alloc_count {
+    use std::alloc::{GlobalAlloc, Layout, System};
+    use std::cell::Cell;
+
+    thread_local! {
+        static HELD: Cell<usize> = const { Cell::new(0) };
+        static PEAK: Cell<usize> = const { Cell::new(0) };
+    }
+
+    /// The system allocator, counting.
+    pub struct Counting;
+
+    fn grew(n: usize) {
+        let _ = HELD.try_with(|h| {
+            let held = h.get() + n;
+            h.set(held);
+            let _ = PEAK.try_with(|p| p.set(p.get().max(held)));
+        });
+    }
+
+    fn shrank(n: usize) {
+        let _ = HELD.try_with(|h| h.set(h.get().saturating_sub(n)));
+    }
+
+    // SAFETY: every call is passed to `System` unchanged; the counting only reads
+    // `Layout` sizes and touches const-initialised thread locals (which never allocate).
+    unsafe impl GlobalAlloc for Counting {
+        unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
+            // SAFETY: the caller's contract for `alloc`, passed on.
+            let p = unsafe { System.alloc(layout) };
+            if !p.is_null() {
+                grew(layout.size());
+            }
+            p
+        }
+
+        unsafe fn alloc_zeroed(&self, layout: Layout) -> *mut u8 {
+            // SAFETY: as for `alloc`.
+            let p = unsafe { System.alloc_zeroed(layout) };
+            if !p.is_null() {
+                grew(layout.size());
+            }
+            p
+        }
+
+        unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+            // SAFETY: the caller's contract for `dealloc`, passed on.
+            unsafe { System.dealloc(ptr, layout) };
+            shrank(layout.size());
+        }
+
+        unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
+            // SAFETY: the caller's contract for `realloc`, passed on.
+            let p = unsafe { System.realloc(ptr, layout, new_size) };
+            if !p.is_null() {
+                // Both blocks may be live during the move: count the new one first.
+                grew(new_size);
+                shrank(layout.size());
+            }
+            p
         }
     }
+
+    /// Runs `f` and returns its value with the most bytes this thread held during it
+    /// beyond what it held before.
+    pub fn measure_peak<T>(f: impl FnOnce() -> T) -> (T, usize) {
+        let base = HELD.with(Cell::get);
+        PEAK.with(|p| p.set(base));
+        let out = f();
+        (out, PEAK.with(Cell::get).saturating_sub(base))
+    }
+}
+
+#[global_allocator]
+static ALLOCATOR: alloc_count::Counting = alloc_count::Counting;
+
+/// Which input the fuzz worker is checking, and since when (`usize::MAX`: none).
+struct Progress {
+    input: AtomicUsize,
+    since_ns: AtomicI64,
+}
+
+/// The `i`-th mutated input of a target (the generator replayed from its seed).
+fn nth_input(t: &Target, corpus: &[Vec<u8>], i: usize) -> Vec<u8> {
+    let mut rng = Rng::new(seed(t.salt));
+    let mut input = Vec::new();
+    for _ in 0..=i {
+        input = mutate(&mut rng, corpus, t.max_len);
+    }
+    input
+}
+
+/// Checks `n` mutated inputs on a worker thread: a panic, a failed invariant or an
+/// allocation over the target's bound ends the run with the input's index.
+fn fuzz_inputs(
+    t: Target,
+    corpus: &[Vec<u8>],
+    n: usize,
+    progress: &Progress,
+    check: &dyn Fn(&[u8]) -> Result<(), String>,
+) -> Result<Summary, (usize, String)> {
+    let mut rng = Rng::new(seed(t.salt));
+    let mut summary = Summary {
+        corpus: corpus.len(),
+        longest_ns: 0,
+        peak_bytes: 0,
+        peak_len: 0,
+    };
+    for i in 0..n {
+        let input = mutate(&mut rng, corpus, t.max_len);
+        let t0 = monotonic_now();
+        progress.since_ns.store(t0, Ordering::SeqCst);
+        progress.input.store(i, Ordering::SeqCst);
+        let (outcome, peak) =
+            alloc_count::measure_peak(|| catch_unwind(AssertUnwindSafe(|| check(&input))));
+        progress.input.store(usize::MAX, Ordering::SeqCst);
+        summary.longest_ns = summary.longest_ns.max(monotonic_now() - t0);
+        if peak > summary.peak_bytes {
+            (summary.peak_bytes, summary.peak_len) = (peak, input.len());
+        }
+        match outcome {
+            Ok(Ok(())) => {}
+            Ok(Err(why)) => return Err((i, why)),
+            Err(_) => return Err((i, "panicked".into())),
+        }
+        let limit = t.alloc.limit(input.len());
+        if peak > limit {
+            return Err((
+                i,
+                format!(
+                    "allocated {peak} bytes at its peak for {} bytes, over {}·len + {} = {limit}",
+                    input.len(),
+                    t.alloc.per_byte,
+                    t.alloc.fixed
+                ),
+            ));
+        }
+    }
+    Ok(summary)
+}
+
+/// Runs `check` on `n` mutated inputs under a watchdog: an input still running after
+/// `hang_s` fails the test naming it (the worker thread is left behind).
+fn fuzz_watched(
+    t: Target,
+    n: usize,
+    hang_s: f64,
+    check: impl Fn(&[u8]) -> Result<(), String> + Send + 'static,
+) -> Summary {
+    let corpus: Vec<Vec<u8>> = load_corpus(t.parser).into_iter().map(|(_, b)| b).collect();
+    let progress = Arc::new(Progress {
+        input: AtomicUsize::new(usize::MAX),
+        since_ns: AtomicI64::new(0),
+    });
+    let (tx, rx) = mpsc::channel();
+    let (worker_corpus, worker_progress) = (corpus.clone(), Arc::clone(&progress));
+    std::thread::Builder::new()
+        .name(format!("fuzz {}", t.parser))
+        .spawn(move || {
+            let r = fuzz_inputs(t, &worker_corpus, n, &worker_progress, &check);
+            let _ = tx.send(r);
+        })
+        .expect("fuzz worker");
+    let show = |i: usize| nth_input(&t, &corpus, i).escape_ascii().to_string();
+    loop {
+        match rx.recv_timeout(Duration::from_millis(50)) {
+            Ok(Ok(summary)) => return summary,
+            Ok(Err((i, why))) => panic!("{}: input {i} {:?}: {why}", t.parser, show(i)),
+            Err(mpsc::RecvTimeoutError::Disconnected) => panic!("{}: worker lost", t.parser),
+            Err(mpsc::RecvTimeoutError::Timeout) => {
+                let i = progress.input.load(Ordering::SeqCst);
+                let running_ns = monotonic_now() - progress.since_ns.load(Ordering::SeqCst);
+                if i != usize::MAX && running_ns as f64 > hang_s * 1e9 {
+                    panic!(
+                        "{}: input {i} {:?} still running after {hang_s} s: a hang",
+                        t.parser,
+                        show(i)
+                    );
+                }
+            }
+        }
+    }
+}
+
+fn target(
+    parser: &'static str,
+    salt: u64,
+    max_len: usize,
+    per_byte: usize,
+    fixed: usize,
+) -> Target {
+    Target {
+        parser,
+        salt,
+        max_len,
+        alloc: AllocBound { per_byte, fixed },
+    }
+}
+
+/// Runs the target's `inputs_per_parser()` inputs and prints what it saw.
+fn fuzz(t: Target, check: impl Fn(&[u8]) -> Result<(), String> + Send + 'static) {
+    let n = inputs_per_parser();
+    let started = monotonic_now();
+    let s = fuzz_watched(t, n, HANG_LIMIT_S, check);
     println!(
-        "fuzz {parser}: {n} inputs, {} corpus entries, {:.2} s, slowest input {:.3} ms, no panic",
-        corpus.len(),
+        "fuzz {}: {n} inputs, {} corpus entries, {:.2} s, slowest input {:.3} ms, \
+         peak allocation {} B (a {}-byte input; bound {}·len + {} B), no panic, no hang",
+        t.parser,
+        s.corpus,
         (monotonic_now() - started) as f64 * 1e-9,
-        longest as f64 * 1e-6
+        s.longest_ns as f64 * 1e-6,
+        s.peak_bytes,
+        s.peak_len,
+        t.alloc.per_byte,
+        t.alloc.fixed
     );
+}
+
+#[test]
+#[should_panic(expected = "still running after 0.2 s: a hang")]
+fn the_watchdog_fails_a_hang_naming_the_input() {
+    let target = Target {
+        parser: "request",
+        salt: 1,
+        max_len: 160,
+        alloc: AllocBound {
+            per_byte: usize::MAX / 1024,
+            fixed: 0,
+        },
+    };
+    let hung = AtomicUsize::new(0);
+    fuzz_watched(target, 100, 0.2, move |_| {
+        if hung.fetch_add(1, Ordering::SeqCst) == 10 {
+            // Sleeps, not spins: the worker is left behind and must not load the machine.
+            loop {
+                std::thread::sleep(Duration::from_secs(3600));
+            }
+        }
+        Ok(())
+    });
+}
+
+#[test]
+#[should_panic(expected = "allocated")]
+fn an_allocation_over_the_bound_fails_naming_the_input() {
+    let target = Target {
+        parser: "request",
+        salt: 1,
+        max_len: 160,
+        alloc: AllocBound {
+            per_byte: 64,
+            fixed: 4096,
+        },
+    };
+    fuzz_watched(target, 100, HANG_LIMIT_S, |b| {
+        let grown = vec![0u8; 100 * b.len() + 8192];
+        std::hint::black_box(&grown);
+        Ok(())
+    });
 }
 
 fn text(bytes: &[u8]) -> String {
@@ -303,7 +586,7 @@ fn request_corpus_replays_as_labelled() {
 
 #[test]
 fn fuzz_request_parser() {
-    fuzz("request", 1, 160, check_request);
+    fuzz(target("request", 1, 160, 32, 4_096), check_request);
 }
 
 // ---------------------------------------------------------------- line framing
@@ -376,7 +659,7 @@ fn line_codec_corpus_replays_as_labelled() {
 
 #[test]
 fn fuzz_line_codec() {
-    fuzz("line_codec", 2, 8192, |b| {
+    fuzz(target("line_codec", 2, 8192, 8, 4_096), |b| {
         let cuts = b.iter().fold(7u64, |h, &x| h.rotate_left(5) ^ u64::from(x));
         check_line_codec(b, cuts)
     });
@@ -435,7 +718,7 @@ fn rapid_literal_corpus_replays_as_labelled() {
 
 #[test]
 fn fuzz_rapid_literals() {
-    fuzz("rapid_literal", 3, 400, check_literal);
+    fuzz(target("rapid_literal", 3, 400, 64, 16_384), check_literal);
 }
 
 // ---------------------------------------------------------------- OPTEX codec
@@ -503,7 +786,7 @@ fn check_optex_resync(garbage: &[u8]) -> Result<(), String> {
 
 #[test]
 fn fuzz_optex_codec() {
-    fuzz("optex", 4, 512, |b| {
+    fuzz(target("optex", 4, 512, 64, 8_192), |b| {
         check_optex(b)?;
         check_optex_resync(b)
     });
@@ -559,7 +842,7 @@ fn config_corpus_replays_as_labelled() {
 
 #[test]
 fn fuzz_config_loader() {
-    fuzz("config", 5, 4096, check_config);
+    fuzz(target("config", 5, 4096, 32, 32_768), check_config);
 }
 
 // ---------------------------------------------------------------- CSV
@@ -605,5 +888,5 @@ fn csv_corpus_replays_as_labelled() {
 
 #[test]
 fn fuzz_csv_inputs() {
-    fuzz("csv", 6, 2048, check_csv);
+    fuzz(target("csv", 6, 2048, 32, 8_192), check_csv);
 }

@@ -49,13 +49,32 @@ pub fn ok(body: &str) -> String {
     }
 }
 
-/// `ERR <code> <reason>`, the reason cleaned to printable ASCII and cut to fit.
+/// The ASCII spelling of the symbols the solvers' reasons use (`20°` → `20 deg`).
+const ASCII_SPELLING: &[(char, &str)] = &[
+    ('°', " deg"),
+    ('≥', ">="),
+    ('≤', "<="),
+    ('Δ', "delta "),
+    ('σ', "sigma"),
+    ('…', "..."),
+    ('–', "-"),
+    ('−', "-"),
+    ('·', "*"),
+    ('×', "x"),
+];
+
+/// `ERR <code> <reason>`, the reason spelled in printable ASCII (other bytes become `?`)
+/// and cut to fit.
 pub fn err(code: u16, reason: &str) -> String {
     let mut line = format!("ERR {code}");
-    let clean: String = reason
-        .chars()
-        .map(|c| if (' '..='~').contains(&c) { c } else { '?' })
-        .collect();
+    let mut clean = String::with_capacity(reason.len());
+    for c in reason.chars() {
+        match ASCII_SPELLING.iter().find(|(symbol, _)| *symbol == c) {
+            Some((_, ascii)) => clean.push_str(ascii),
+            None if (' '..='~').contains(&c) => clean.push(c),
+            None => clean.push('?'),
+        }
+    }
     if !clean.is_empty() {
         line.push(' ');
         line.push_str(&clean);
@@ -104,6 +123,15 @@ pub fn quality_body(q: &Quality) -> String {
 mod tests {
     use super::*;
     use proptest::prelude::*;
+
+    #[test]
+    fn the_solvers_symbols_are_spelled_in_ascii() {
+        assert_eq!(
+            err(422, "faces 1 and 2 are 0.00° from parallel (need ≥ 20°)"),
+            "ERR 422 faces 1 and 2 are 0.00 deg from parallel (need >= 20 deg)"
+        );
+        assert_eq!(err(422, "Δσ é\u{7}"), "ERR 422 delta sigma ??");
+    }
 
     #[test]
     fn an_oversized_body_becomes_err_500() {
