@@ -105,8 +105,7 @@ impl Calculator {
             }
             CalcOp::Orient(v) => {
                 let v = Vec3::new(v[0], v[1], v[2]);
-                let r =
-                    rot_with_z_along(&v).map_err(|e| refused(format!("CALC ORIENT: {e}")))?;
+                let r = rot_with_z_along(&v).map_err(|e| refused(format!("CALC ORIENT: {e}")))?;
                 z_along(&r, &v)?;
                 let body = format_orient(&r);
                 literals.insert("orient".to_string(), body.clone());
@@ -288,7 +287,10 @@ mod tests {
             .calc(CalcOp::Circle, &ProcedureConfig::default())
             .unwrap_err();
         assert_eq!(e.code, 422);
-        assert_eq!(e.reason, "CALC CIRCLE: centre out of range (|mm| <= 100000)");
+        assert_eq!(
+            e.reason,
+            "CALC CIRCLE: centre out of range (|mm| <= 100000)"
+        );
     }
 
     #[test]
@@ -299,9 +301,14 @@ mod tests {
             let q = p.quat_abb();
             c.push_pose([p.trans.x, p.trans.y, p.trans.z], q).unwrap();
         }
-        let e = c.calc(CalcOp::Tcp, &ProcedureConfig::default()).unwrap_err();
+        let e = c
+            .calc(CalcOp::Tcp, &ProcedureConfig::default())
+            .unwrap_err();
         assert_eq!(e.code, 422);
-        assert!(e.reason.starts_with("CALC TCP: unobservable along E ["), "{e:?}");
+        assert!(
+            e.reason.starts_with("CALC TCP: unobservable along E ["),
+            "{e:?}"
+        );
         assert!(e.line().ends_with("; tilt more axes"), "{}", e.line());
     }
 }

@@ -648,7 +648,12 @@ fn parse_nom(args: &[&str]) -> Result<Nominal, ParseError> {
         }
         "RADIUS" => {
             let [r] = exact::<1>("NOM", "RADIUS + 1", rest)?;
-            Ok(Nominal::Radius(bounded("NOM", "radius", ArgKind::Length, r)?))
+            Ok(Nominal::Radius(bounded(
+                "NOM",
+                "radius",
+                ArgKind::Length,
+                r,
+            )?))
         }
         "STANDOFF" => {
             let [r] = exact::<1>("NOM", "STANDOFF + 1", rest)?;
@@ -843,17 +848,29 @@ mod tests {
     #[test]
     fn out_of_range_numbers_are_refused_naming_the_argument() {
         for (line, names) in [
-            ("CALC RECOVERY 0 1e300", "CALC radius: 1e300 out of range (0 < mm <= 100000)"),
-            ("CALC RECOVERY 1e300 5", "CALC angle: 1e300 out of range (|deg| <= 360)"),
+            (
+                "CALC RECOVERY 0 1e300",
+                "CALC radius: 1e300 out of range (0 < mm <= 100000)",
+            ),
+            (
+                "CALC RECOVERY 1e300 5",
+                "CALC angle: 1e300 out of range (|deg| <= 360)",
+            ),
             ("CALC RECOVERY 361 5", "CALC angle"),
             ("CALC RECOVERY 80 0", "CALC radius"),
             ("CALC RECOVERY 80 -5", "CALC radius"),
-            ("CALC ORIENT 0 1e300 0", "CALC vy: 1e300 out of range (|mm| <= 100000)"),
+            (
+                "CALC ORIENT 0 1e300 0",
+                "CALC vy: 1e300 out of range (|mm| <= 100000)",
+            ),
             ("CALC ORIENT 1e155 1e155 0", "CALC vx"),
             ("PT 0 0 100000.001", "PT z"),
             ("PS 0 -2e5 0 1 0 0 0", "PS y"),
             ("P 1 1e6 0 0 1 0 0 0", "P x"),
-            ("P 1e7 0 0 0 1 0 0 0", "P t: 1e7 out of range (0 <= ms < 10000000)"),
+            (
+                "P 1e7 0 0 0 1 0 0 0",
+                "P t: 1e7 out of range (0 <= ms < 10000000)",
+            ),
             ("P -1 0 0 0 1 0 0 0", "P t"),
             ("E 10000000 1 1", "E t"),
             ("NOM FRAME 0 0 1e9 1 0 0 0", "NOM z"),
