@@ -489,21 +489,19 @@ fn circle_case(rng: &mut ChaCha8Rng) -> std::collections::VecDeque<String> {
 
 // ---------------------------------------------------------------- reply checks
 
-/// The numbers in a reply body: bracketed lists (innermost first) and the figures
-/// outside them (`mean=0.0100`, `OFFSET 0.0400`, `2.5000`…).
+/// The numbers in a reply body: its bracketed lists (innermost), and every figure in it
+/// (`mean=0.0100`, `OFFSET 0.0400`, `2.5000`, and the lists' members).
 fn lists_and_figures(body: &str) -> (Vec<Vec<&str>>, Vec<&str>) {
     let mut lists = Vec::new();
-    let mut outside = String::new();
     let mut rest = body;
     while let Some(close) = rest.find(']') {
-        let open = rest[..close].rfind('[').unwrap_or(0);
-        outside.push_str(&rest[..open]);
-        lists.push(rest[open + 1..close].split(',').collect());
+        if let Some(open) = rest[..close].rfind('[') {
+            lists.push(rest[open + 1..close].split(',').collect());
+        }
         rest = &rest[close + 1..];
     }
-    outside.push_str(rest);
     let figures = body
-        .split(|c: char| c == ' ' || c == '=' || c == '[' || c == ']' || c == ',')
+        .split([' ', '=', '[', ']', ','])
         .filter(|w| w.parse::<f64>().is_ok() || w.eq_ignore_ascii_case("nan"))
         .collect();
     (lists, figures)
@@ -556,7 +554,13 @@ fn check_orient(line: &str, body: &str) -> Result<(), String> {
     };
     let v: Vec<f64> = args.split(' ').filter_map(|w| w.parse().ok()).collect();
     let (lists, _) = lists_and_figures(body);
-    let q: Vec<f64> = lists[0].iter().filter_map(|w| w.parse().ok()).collect();
+    let q: Vec<f64> = lists
+        .first()
+        .map(|l| l.iter().filter_map(|w| w.parse().ok()).collect())
+        .unwrap_or_default();
+    if q.len() != 4 || v.len() != 3 {
+        return Err("not a quaternion for a vector".into());
+    }
     let rot = rot_from_abb([q[0], q[1], q[2], q[3]]).map_err(|e| e.to_string())?;
     let v = Vec3::new(v[0], v[1], v[2]);
     let dir = (v / v.amax()).normalize();
