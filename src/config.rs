@@ -1,15 +1,20 @@
 //! cellcal.toml: the daemon's configuration, parsed with serde (`deny_unknown_fields`,
-//! units in the key names) and then validated, so that every error names its key
-//! (`controller.idle_timeout_s: must be > 0`).
+//! units in the key names) and then validated, so that every error names its key, the
+//! value and the range (`controller.idle_timeout_s: must be in (0, 10000000], found 0`).
+//! Every numeric key of every section has its range in one table ([`ranges`]).
 //!
 //! Sections: `[controller]`, `[storage]`, `[log]`, optional `[laser]` and `[beams]`
 //! (owned by the sensor adapters), `[align]` and `[procedures]` (owned by the core).
 //! This module only reads the file it is given; it opens no socket and starts nothing.
 
-use crate::align::AlignConfig;
+mod ranges;
+
+pub use ranges::{KeyRange, Range};
+
+use crate::align::{AlignConfig, AlignError};
 use crate::procedure::config::ProcedureConfig;
-use crate::shell::gpio::BeamsConfig;
-use crate::shell::serial::LaserConfig;
+use crate::shell::gpio::{BeamsConfig, BeamsError};
+use crate::shell::serial::{LaserConfig, LaserError};
 use serde::{Deserialize, Serialize};
 use std::net::{IpAddr, SocketAddr};
 use std::path::{Path, PathBuf};
@@ -49,6 +54,15 @@ pub enum ConfigError {
         /// Why, in plain words.
         reason: String,
     },
+    /// `[laser]` failed the serial adapter's own checks (names `laser.<key>`).
+    #[error(transparent)]
+    Laser(#[from] LaserError),
+    /// `[beams]` failed the GPIO adapter's own checks (names `beams.<key>`).
+    #[error(transparent)]
+    Beams(#[from] BeamsError),
+    /// `[align]` failed the aligner's own checks (names `align.<key>`).
+    #[error(transparent)]
+    Align(#[from] AlignError),
 }
 
 /// Who opens the TCP connection.
@@ -175,20 +189,67 @@ fn invalid(key: &'static str, reason: impl Into<String>) -> ConfigError {
     }
 }
 
-fn positive(key: &'static str, v: f64) -> Result<(), ConfigError> {
-    if v.is_finite() && v > 0.0 {
+fn check_range(k: &KeyRange) -> Result<(), ConfigError> {
+    if k.range.contains(k.value) {
         Ok(())
     } else {
-        Err(invalid(key, format!("must be > 0 and finite, found {v}")))
+        Err(invalid(
+            k.key,
+            format!("must be in {}, found {}", k.range, shown(k.value)),
+        ))
+    }
+}
+
+/// The dotted key on the line holding byte `offset` of `text` (the table header above it
+/// and the key before `=`), or the table on a header line: toml's type errors give the
+/// line, not the key.
+fn key_at(text: &str, offset: usize) -> Option<String> {
+    let mut table = String::new();
+    let mut start = 0;
+    for line in text.split_inclusive('\n') {
+        let here = (start..start + line.len()).contains(&offset);
+        let trimmed = line.trim();
+        if trimmed.starts_with('[') {
+            table = trimmed
+                .trim_matches(|c| c == '[' || c == ']')
+                .trim()
+                .to_string();
+            if here {
+                return Some(table);
+            }
+        } else if here {
+            let key = trimmed.split_once('=')?.0.trim();
+            return Some(match table.as_str() {
+                "" => key.to_string(),
+                t => format!("{t}.{key}"),
+            });
+        }
+        start += line.len();
+    }
+    None
+}
+
+/// A value as written in the file: whole numbers without a fraction, others exactly.
+fn shown(v: f64) -> String {
+    if v.is_finite() && v == v.trunc() && v.abs() < 1e15 {
+        format!("{v}")
+    } else {
+        format!("{v:?}")
     }
 }
 
 impl Config {
     /// Parses and validates TOML text; `origin` names it in errors.
     pub fn from_toml(text: &str, origin: &str) -> Result<Config, ConfigError> {
-        let config: Config = toml::from_str(text).map_err(|e| ConfigError::Parse {
-            path: origin.to_string(),
-            message: e.to_string().trim_end().to_string(),
+        let config: Config = toml::from_str(text).map_err(|e| {
+            let message = e.to_string().trim_end().to_string();
+            ConfigError::Parse {
+                path: origin.to_string(),
+                message: match e.span().and_then(|at| key_at(text, at.start)) {
+                    Some(key) => format!("{key}: {message}"),
+                    None => message,
+                },
+            }
         })?;
         config.validate()?;
         Ok(config)
@@ -203,16 +264,35 @@ impl Config {
         Self::from_toml(&text, &path.display().to_string())
     }
 
-    /// Checks ranges, addresses and consistency; the error names the key.
+    /// Checks every key of every section, addresses and consistency; the error names the
+    /// key, the value found and the range allowed.
     pub fn validate(&self) -> Result<(), ConfigError> {
-        let c = &self.controller;
-        positive("controller.idle_timeout_s", c.idle_timeout_s)?;
-        positive("controller.keepalive_s", c.keepalive_s)?;
-        if c.keepalive_s < 1.0 {
-            return Err(invalid("controller.keepalive_s", "must be ≥ 1"));
+        for k in self.numeric_keys() {
+            check_range(&k)?;
         }
-        positive("controller.rate_limit_per_s", c.rate_limit_per_s)?;
-        positive("controller.reconnect_max_s", c.reconnect_max_s)?;
+        self.validate_controller()?;
+        self.validate_sensors()?;
+        if !LEVELS.contains(&self.log.level.as_str()) {
+            return Err(invalid(
+                "log.level",
+                format!(
+                    "must be one of {}, found {:?}",
+                    LEVELS.join(", "),
+                    self.log.level
+                ),
+            ));
+        }
+        Ok(())
+    }
+
+    /// Every numeric key with its value and allowed range (`[laser]` and `[beams]` only
+    /// when present), the table [`Config::validate`] checks.
+    pub fn numeric_keys(&self) -> Vec<KeyRange> {
+        ranges::numeric_keys(self)
+    }
+
+    fn validate_controller(&self) -> Result<(), ConfigError> {
+        let c = &self.controller;
         if c.listen.ip().is_unspecified() && !c.allow_any_address {
             return Err(invalid(
                 "controller.listen",
@@ -237,24 +317,28 @@ impl Config {
                 ));
             }
         }
-        positive("storage.drift_limit_mm", self.storage.drift_limit_mm)?;
-        // An infinite or negative limit would pass (or refuse) every result unseen.
-        let p = &self.procedures;
-        positive("procedures.step_timeout_s", p.step_timeout_s)?;
-        positive("procedures.max_mean_mm", p.max_mean_mm)?;
-        positive("procedures.max_max_mm", p.max_max_mm)?;
-        positive("procedures.max_sigma_mm", p.max_sigma_mm)?;
-        positive("procedures.max_sigma_deg", p.max_sigma_deg)?;
-        if !LEVELS.contains(&self.log.level.as_str()) {
-            return Err(invalid(
-                "log.level",
-                format!(
-                    "must be one of {}, found {:?}",
-                    LEVELS.join(", "),
-                    self.log.level
-                ),
-            ));
+        Ok(())
+    }
+
+    /// What the tables' own checks add to the ranges: names and line offsets, framing
+    /// bytes that must differ, the back-off order.
+    fn validate_sensors(&self) -> Result<(), ConfigError> {
+        if let Some(laser) = &self.laser {
+            laser.validate()?;
+            if laser.reopen_backoff_ms > laser.reopen_backoff_max_ms {
+                return Err(invalid(
+                    "laser.reopen_backoff_ms",
+                    format!(
+                        "must not exceed laser.reopen_backoff_max_ms ({}), found {}",
+                        laser.reopen_backoff_max_ms, laser.reopen_backoff_ms
+                    ),
+                ));
+            }
         }
+        if let Some(beams) = &self.beams {
+            beams.validate()?;
+        }
+        self.align.validate()?;
         Ok(())
     }
 
@@ -288,7 +372,7 @@ mod tests {
     fn errors_name_the_key() {
         assert_eq!(
             err("[controller]\nidle_timeout_s = 0\n"),
-            "controller.idle_timeout_s: must be > 0 and finite, found 0"
+            "controller.idle_timeout_s: must be in (0, 10000000], found 0"
         );
         assert!(err("[controller]\nidle_timeout = 5\n").contains("unknown field `idle_timeout`"));
         assert!(err("[storage]\ndrift_limit_mm = -1\n").starts_with("storage.drift_limit_mm:"));
@@ -338,17 +422,178 @@ mod tests {
         assert_eq!(c.controller.allow, vec![IpAddr::from([127, 0, 0, 1])]);
     }
 
+    /// The audit's list (issue 7): each of these passed `check-config` before.
+    const ONCE_ACCEPTED: [(&str, &str, &str); 20] = [
+        ("laser", "scale_mm_per_count", "0"),
+        ("laser", "baud", "0"),
+        ("laser", "stale_timeout_ms", "inf"),
+        ("beams", "debounce_us", "nan"),
+        ("align", "link_delay_ms", "1e308"),
+        ("procedures", "standoff_mm", "nan"),
+        ("procedures", "laser_sigma_mm", "-1"),
+        ("procedures", "robot_sigma_mm", "inf"),
+        ("procedures", "hysteresis_mm", "nan"),
+        ("procedures", "max_sample_gap_ms", "-5"),
+        ("procedures", "min_readings", "0"),
+        ("procedures", "min_kink", "nan"),
+        ("procedures", "min_face_independence", "-1"),
+        ("procedures", "max_station_tilt_deg", "inf"),
+        ("procedures", "settle_ms", "-1"),
+        ("procedures", "laser_extra_latency_ms", "nan"),
+        ("procedures", "sample_capacity", "0"),
+        ("procedures", "max_mean_mm", "1e9"),
+        ("procedures", "max_station_tilt_deg", "90"),
+        ("procedures", "min_face_independence", "0"),
+    ];
+
+    #[test]
+    fn values_that_once_passed_are_refused_naming_the_key() {
+        for (section, key, value) in ONCE_ACCEPTED {
+            let e = err(&format!("[{section}]\n{key} = {value}\n"));
+            assert!(
+                e.starts_with(&format!("{section}.{key}: must be in ")),
+                "{section}.{key} = {value}: {e}"
+            );
+        }
+    }
+
+    #[test]
+    fn type_errors_name_the_dotted_key() {
+        let e = err("[laser]\nbaud = -5\n");
+        assert!(
+            e.starts_with("t.toml: laser.baud: TOML parse error at line 2"),
+            "{e}"
+        );
+        assert!(err("[procedures]\nmin_readings = 1.5\n").contains("procedures.min_readings: "));
+        assert!(err("[controller]\nidle_timeout = 5\n").contains("controller.idle_timeout: "));
+        assert!(err("level = 3\n").contains("t.toml: level: "));
+        assert_eq!(key_at("[a]\nb = [\n1]\n", 11), None);
+        assert_eq!(key_at("[a]\nb = [\n1]\n", 6).as_deref(), Some("a.b"));
+    }
+
+    #[test]
+    fn sensor_tables_own_checks_name_the_key() {
+        assert!(err("[laser]\nport = \"\"\n").starts_with("laser.port"));
+        assert!(err("[laser.frame]\nstx = 3\n").contains("laser.frame.stx"));
+        assert!(err("[laser]\nreopen_backoff_ms = 6000\n").starts_with("laser.reopen_backoff_ms:"));
+        assert!(err("[beams]\nchip = \"\"\n").starts_with("beams.chip"));
+        assert!(err("[beams]\nlines = [4, 4]\n").starts_with("beams.lines"));
+    }
+
+    /// Every numeric leaf of a full configuration, as a dotted key.
+    fn numeric_leaves(prefix: &str, v: &serde_json::Value, out: &mut Vec<String>) {
+        match v {
+            serde_json::Value::Object(m) => {
+                for (k, v) in m {
+                    let key = if prefix.is_empty() {
+                        k.clone()
+                    } else {
+                        format!("{prefix}.{k}")
+                    };
+                    numeric_leaves(&key, v, out);
+                }
+            }
+            serde_json::Value::Number(_) => out.push(prefix.to_string()),
+            serde_json::Value::Array(a) if a.iter().any(|x| x.is_number()) => {
+                out.push(prefix.to_string())
+            }
+            _ => {}
+        }
+    }
+
+    fn full() -> Config {
+        Config {
+            laser: Some(LaserConfig::default()),
+            beams: Some(BeamsConfig::default()),
+            ..Config::default()
+        }
+    }
+
+    #[test]
+    fn every_numeric_key_has_a_range() {
+        // Keys every value of whose type is meaningful: bytes, line offsets, counts, a
+        // history length (0 keeps all).
+        let any_value = ["storage.keep_history", "beams.lines"];
+        let mut leaves = Vec::new();
+        numeric_leaves("", &serde_json::to_value(full()).unwrap(), &mut leaves);
+        let ranged: Vec<&str> = full().numeric_keys().iter().map(|k| k.key).collect();
+        for leaf in &leaves {
+            assert!(
+                ranged.contains(&leaf.as_str())
+                    || any_value.contains(&leaf.as_str())
+                    || leaf.starts_with("laser.frame."),
+                "{leaf} has no range"
+            );
+        }
+        assert_eq!(ranged.len(), 47, "{ranged:?}");
+    }
+
+    fn toml_number(v: f64, integer: bool) -> String {
+        if integer {
+            format!("{}", v as i64)
+        } else if v.is_nan() {
+            "nan".into()
+        } else if v.is_infinite() {
+            if v > 0.0 { "inf" } else { "-inf" }.into()
+        } else {
+            format!("{v:?}")
+        }
+    }
+
+    fn any_value_for(k: KeyRange) -> BoxedStrategy<f64> {
+        let (low, high) = k.range.bounds();
+        let span = (high - low).max(1.0);
+        if k.integer {
+            let near = ((low - 3.0) as i64)..=((high + 3.0) as i64);
+            prop_oneof![near, any::<i32>().prop_map(i64::from)]
+                .prop_map(|i| i as f64)
+                .boxed()
+        } else {
+            prop_oneof![
+                any::<f64>(),
+                (low - span)..(high + span),
+                (-high - span)..(-low + span),
+                Just(low),
+                Just(high),
+                Just(f64::NAN),
+                Just(f64::INFINITY),
+                Just(f64::NEG_INFINITY),
+            ]
+            .boxed()
+        }
+    }
+
+    fn key_and_value() -> impl Strategy<Value = (KeyRange, f64)> {
+        prop::sample::select(full().numeric_keys()).prop_flat_map(|k| (Just(k), any_value_for(k)))
+    }
+
     proptest! {
         #[test]
         fn never_panics(text in "\\PC{0,300}") {
             let _ = Config::from_toml(&text, "t");
         }
 
+        /// A random key set to a random value (NaN and infinities included): either the
+        /// error names that key, or the value lies in the key's documented range.
         #[test]
-        fn numeric_keys_validated(v in any::<f64>()) {
-            let text = format!("[controller]\nidle_timeout_s = {v:?}\n");
-            let r = Config::from_toml(&text, "t");
-            prop_assert_eq!(r.is_ok(), v.is_finite() && v > 0.0);
+        fn a_key_is_accepted_only_in_its_range((k, v) in key_and_value()) {
+            let (section, name) = k.key.split_once('.').unwrap();
+            let text = format!("[{section}]\n{name} = {}\n", toml_number(v, k.integer));
+            match Config::from_toml(&text, "t") {
+                Ok(c) => {
+                    prop_assert!(k.range.contains(v), "{} = {} accepted", k.key, v);
+                    let set = c.numeric_keys().into_iter().find(|x| x.key == k.key).unwrap();
+                    prop_assert!(set.value == v || (set.value == 0.0 && v == 0.0));
+                }
+                Err(e) => {
+                    let e = e.to_string();
+                    prop_assert!(e.contains(k.key), "{text}: {e}");
+                    if k.range.contains(v) {
+                        // In range yet refused: only a consistency rule may do that.
+                        prop_assert!(e.contains("must not exceed"), "{text}: {e}");
+                    }
+                }
+            }
         }
     }
 }

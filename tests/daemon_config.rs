@@ -1,8 +1,11 @@
-//! `cellcal check-config` on the shipped configurations and on broken ones (exit 78
-//! naming the key), and `systemd-analyze verify` on the shipped unit.
+//! `cellcal check-config` and `cellcal run` on the shipped configurations and on broken
+//! ones (exit 78 naming the key), the documented ranges, and `systemd-analyze verify` on
+//! the shipped unit. `run` only ever binds 127.0.0.1 port 0.
 
+use cellcal::config::Config;
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+use std::process::{Command, Output, Stdio};
+use std::time::Duration;
 
 fn root() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR"))
@@ -47,7 +50,7 @@ fn errors_exit_78_and_name_the_key() {
     let (code, err) = check_text("[controller]\nidle_timeout_s = 0\n");
     assert_eq!(code, Some(78));
     assert!(
-        err.contains("controller.idle_timeout_s: must be > 0"),
+        err.contains("controller.idle_timeout_s: must be in (0, 10000000], found 0"),
         "{err}"
     );
     let (code, err) = check_text("[storage]\ndrift_limit = 1.0\n");
@@ -61,6 +64,214 @@ fn errors_exit_78_and_name_the_key() {
     assert!(err.contains("controller.connect"), "{err}");
     let out = check(Path::new("/nonexistent/cellcal.toml"));
     assert_eq!(out.status.code(), Some(78));
+}
+
+/// Every value here passed `check-config` (and `run` started) before issue 7's audit,
+/// with `[laser]`/`[beams]` adapters that then logged an error and never started.
+const BAD_VALUES: &[(&str, &str, &str)] = &[
+    ("laser", "scale_mm_per_count", "0"),
+    ("laser", "baud", "0"),
+    ("laser", "stale_timeout_ms", "inf"),
+    ("beams", "debounce_us", "nan"),
+    ("align", "link_delay_ms", "1e308"),
+    ("procedures", "standoff_mm", "nan"),
+    ("procedures", "laser_sigma_mm", "-1"),
+    ("procedures", "robot_sigma_mm", "inf"),
+    ("procedures", "hysteresis_mm", "nan"),
+    ("procedures", "max_sample_gap_ms", "-5"),
+    ("procedures", "min_readings", "0"),
+    ("procedures", "min_kink", "nan"),
+    ("procedures", "min_face_independence", "-1"),
+    ("procedures", "max_station_tilt_deg", "inf"),
+    ("procedures", "settle_ms", "-1"),
+    ("procedures", "laser_extra_latency_ms", "nan"),
+    ("procedures", "sample_capacity", "0"),
+];
+
+/// A loopback config with `key = value` in `[section]`; a `[laser]` or `[beams]` table
+/// names nothing that exists, so nothing real could be opened.
+fn config_with(dir: &Path, section: &str, key: &str, value: &str) -> PathBuf {
+    let sensor = match section {
+        "laser" => format!(
+            "port = {:?}\n",
+            dir.join("no-such-tty").display().to_string()
+        ),
+        "beams" => format!(
+            "chip = {:?}\n",
+            dir.join("no-such-gpiochip").display().to_string()
+        ),
+        _ => String::new(),
+    };
+    let text = format!(
+        "[controller]\nlisten = \"127.0.0.1:0\"\nallow = [\"127.0.0.1\"]\n\n\
+         [{section}]\n{sensor}{key} = {value}\n"
+    );
+    let path = dir.join(format!("{section}-{key}.toml"));
+    std::fs::write(&path, text).unwrap();
+    path
+}
+
+/// `cellcal run` on `config`, on 127.0.0.1 port 0: its exit code and stderr. A daemon
+/// that starts instead of refusing is killed after `GUARD` and reported as running.
+fn run_daemon(config: &Path, data_dir: &Path) -> (Option<i32>, String) {
+    const GUARD: Duration = Duration::from_secs(20);
+    let mut child = Command::new(env!("CARGO_BIN_EXE_cellcal"))
+        .args(["run", "--listen", "127.0.0.1:0", "--config"])
+        .arg(config)
+        .arg("--data-dir")
+        .arg(data_dir)
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut waited = Duration::ZERO;
+    while child.try_wait().unwrap().is_none() && waited < GUARD {
+        std::thread::sleep(Duration::from_millis(20));
+        waited += Duration::from_millis(20);
+    }
+    let running = child.try_wait().unwrap().is_none();
+    if running {
+        child.kill().unwrap();
+    }
+    let out = child.wait_with_output().unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr).into_owned();
+    if running {
+        return (None, format!("still running after {GUARD:?}:\n{stderr}"));
+    }
+    (out.status.code(), stderr)
+}
+
+#[test]
+fn every_bad_value_exits_78_naming_the_key_in_check_config_and_run() {
+    let dir = tempfile::tempdir().unwrap();
+    for &(section, key, value) in BAD_VALUES {
+        let config = config_with(dir.path(), section, key, value);
+        let full_key = format!("{section}.{key}");
+        let out = check(&config);
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(
+            out.status.code(),
+            Some(78),
+            "check-config {full_key} = {value}: {stderr}"
+        );
+        assert!(
+            stderr.contains(&full_key),
+            "check-config {full_key} = {value}: {stderr}"
+        );
+        assert!(stderr.contains("must be in "), "no range given: {stderr}");
+        let (code, stderr) = run_daemon(&config, dir.path());
+        assert_eq!(code, Some(78), "run {full_key} = {value}: {stderr}");
+        assert!(
+            stderr.contains(&full_key),
+            "run {full_key} = {value}: {stderr}"
+        );
+        assert!(
+            !stderr.contains("listening on"),
+            "run bound with {full_key}: {stderr}"
+        );
+    }
+}
+
+#[test]
+fn run_refuses_beams_whose_gpio_lines_cannot_be_opened() {
+    let dir = tempfile::tempdir().unwrap();
+    let config = config_with(dir.path(), "beams", "lines", "[5, 6]");
+    assert_eq!(check(&config).status.code(), Some(0));
+    let (code, stderr) = run_daemon(&config, dir.path());
+    assert_eq!(code, Some(78), "{stderr}");
+    assert!(
+        stderr.contains("beams.chip") && stderr.contains("no-such-gpiochip"),
+        "{stderr}"
+    );
+    assert!(!stderr.contains("listening on"), "{stderr}");
+}
+
+/// The shipped example with every commented-out `# key = value` line switched on.
+fn uncommented(text: &str) -> String {
+    text.lines()
+        .map(|l| match l.strip_prefix("# ") {
+            Some(rest) if is_assignment(rest) => rest,
+            _ => l,
+        })
+        .collect::<Vec<_>>()
+        .join("\n")
+}
+
+fn is_assignment(line: &str) -> bool {
+    line.split_once(" = ").is_some_and(|(k, _)| {
+        !k.is_empty() && k.chars().all(|c| c.is_ascii_lowercase() || c == '_')
+    })
+}
+
+#[test]
+fn every_key_of_the_shipped_configs_passes_also_the_commented_ones() {
+    for name in ["config/cellcal.toml", "config/test-loopback.toml"] {
+        let text = std::fs::read_to_string(root().join(name)).unwrap();
+        let all = uncommented(&text);
+        let config = Config::from_toml(&all, name).unwrap_or_else(|e| panic!("{e}"));
+        for k in config.numeric_keys() {
+            assert!(k.range.contains(k.value), "{name}: {} = {}", k.key, k.value);
+        }
+    }
+    let all = uncommented(&std::fs::read_to_string(root().join("config/cellcal.toml")).unwrap());
+    let config = Config::from_toml(&all, "cellcal.toml").unwrap();
+    assert!(config.laser.is_some() && config.beams.is_some());
+    // The example names every numeric key, in use or commented out, with its range on
+    // the comment line above it.
+    let lines: Vec<&str> = all.lines().collect();
+    for k in config.numeric_keys() {
+        let (section, name) = k.key.split_once('.').unwrap();
+        let at = key_line(&lines, section, name)
+            .unwrap_or_else(|| panic!("config/cellcal.toml does not show {}", k.key));
+        let range = k.range.to_string();
+        assert!(
+            at > 0 && lines[at - 1].contains(&range),
+            "config/cellcal.toml: {} has no range {range} above it",
+            k.key
+        );
+    }
+}
+
+/// The line of `name = …` inside `[section]`.
+fn key_line(lines: &[&str], section: &str, name: &str) -> Option<usize> {
+    let header = format!("[{section}]");
+    let mut inside = false;
+    for (i, line) in lines.iter().enumerate() {
+        if line.starts_with('[') {
+            inside = line.trim() == header;
+        } else if inside && line.starts_with(&format!("{name} = ")) {
+            return Some(i);
+        }
+    }
+    None
+}
+
+#[test]
+fn operations_doc_gives_every_key_its_range() {
+    let doc = std::fs::read_to_string(root().join("docs/operations.md")).unwrap();
+    let full = Config {
+        laser: Some(Default::default()),
+        beams: Some(Default::default()),
+        ..Config::default()
+    };
+    for k in full.numeric_keys() {
+        let (section, name) = k.key.split_once('.').unwrap();
+        let table = doc
+            .split(&format!("### `[{section}]`"))
+            .nth(1)
+            .unwrap_or_else(|| panic!("docs/operations.md has no `[{section}]` section"));
+        let table = table.split("\n### ").next().unwrap();
+        let row = table
+            .lines()
+            .find(|l| l.starts_with(&format!("| `{name}` |")))
+            .unwrap_or_else(|| panic!("docs/operations.md: no row for {}", k.key));
+        assert!(
+            row.contains(&format!("`{}`", k.range)),
+            "docs/operations.md: {} row lacks `{}`: {row}",
+            k.key,
+            k.range
+        );
+    }
 }
 
 #[test]

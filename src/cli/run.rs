@@ -2,16 +2,24 @@
 //! SIGTERM or SIGINT, which end it cleanly (exit 0): stop accepting, abort any running
 //! procedure without applying it, close the session.
 //!
+//! A configuration that does not validate, or `[beams]` GPIO lines that cannot be opened,
+//! stop it before it binds (exit 78 naming the key): it never runs without a sensor the
+//! configuration names. A laser port that is missing at start is retried with back-off,
+//! as after an unplug.
+//!
 //! Only wiring: the daemon itself is [`crate::shell::daemon`].
 
 use super::CliError;
 use crate::config::{Config, DEFAULT_CONFIG_PATH, DEFAULT_DATA_DIR};
-use crate::shell::clock::MonotonicClock;
+use crate::sensor::EdgeEvent;
+use crate::shell::clock::{Clock, MonotonicClock};
 use crate::shell::daemon::{Daemon, DaemonError, DaemonIo};
+use crate::shell::gpio::{BeamSource, BeamsConfig};
 use std::net::SocketAddr;
 use std::path::PathBuf;
 use std::sync::Arc;
 use tokio::signal::unix::{signal, SignalKind};
+use tokio::sync::mpsc;
 
 /// Arguments of `cellcal run`.
 #[derive(Debug, clap::Args)]
@@ -53,10 +61,15 @@ async fn serve(config: Config, data_dir: PathBuf) -> Result<(), CliError> {
         data_dir = %data_dir.display(),
         "cellcal starting"
     );
+    let clock: Arc<dyn Clock> = Arc::new(MonotonicClock);
+    let edges = match &config.beams {
+        Some(beams) if beams.source == BeamSource::Gpio => Some(open_beams(beams, &clock)?),
+        _ => None,
+    };
     let io = DaemonIo {
-        clock: Arc::new(MonotonicClock),
+        clock,
         laser: None,
-        edges: None,
+        edges,
     };
     let daemon = Daemon::bind(config, data_dir, io).await.map_err(to_cli)?;
     let shutdown = async move {
@@ -67,6 +80,38 @@ async fn serve(config: Config, data_dir: PathBuf) -> Result<(), CliError> {
     };
     daemon.run(shutdown).await.map_err(to_cli)
 }
+
+/// Opens the GPIO lines of `[beams]` and starts their edge pipeline; lines that cannot
+/// be opened are a configuration error naming `beams.chip` and `beams.lines`.
+fn open_beams(
+    beams: &BeamsConfig,
+    clock: &Arc<dyn Clock>,
+) -> Result<mpsc::Receiver<EdgeEvent>, CliError> {
+    let refused = |reason: String| {
+        CliError::Config(format!(
+            "beams.chip = {:?}, beams.lines = {:?}: {reason}",
+            beams.chip, beams.lines
+        ))
+    };
+    #[cfg(target_os = "linux")]
+    {
+        use crate::shell::gpio::{spawn_edge_pipeline, GpioEdgeSource};
+        let source =
+            GpioEdgeSource::open(beams, clock.clone()).map_err(|e| refused(e.to_string()))?;
+        tracing::info!(chip = %beams.chip, lines = ?beams.lines, "beams: GPIO lines open");
+        let (tx, rx) = mpsc::channel(BEAM_QUEUE);
+        drop(spawn_edge_pipeline(source, beams, tx));
+        Ok(rx)
+    }
+    #[cfg(not(target_os = "linux"))]
+    {
+        let _ = clock;
+        Err(refused("GPIO is only supported on Linux".into()))
+    }
+}
+
+/// Beam edges queued between the pipeline and the daemon (the daemon's sensor queue).
+const BEAM_QUEUE: usize = 1024;
 
 fn to_cli(e: DaemonError) -> CliError {
     match e {
