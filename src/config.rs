@@ -1,7 +1,7 @@
 //! cellcal.toml: the daemon's configuration, parsed with serde (`deny_unknown_fields`,
 //! units in the key names) and then validated, so that every error names its key, the
 //! value and the range (`controller.idle_timeout_s: must be in (0, 10000000], found 0`).
-//! Every numeric key of every section has its range in one table ([`ranges`]).
+//! Every numeric key of every section has its range in one table (`src/config/ranges.rs`).
 //!
 //! Sections: `[controller]`, `[storage]`, `[log]`, optional `[laser]` and `[beams]`
 //! (owned by the sensor adapters), `[align]` and `[procedures]` (owned by the core).
