@@ -87,6 +87,7 @@ impl ThreePlaneRun {
             point_sigma_mm: defaults
                 .point_sigma_mm
                 .max(config.laser_sigma_mm.hypot(config.robot_sigma_mm)),
+            min_independence: config.min_face_independence,
             ..defaults
         };
         let r =

@@ -48,6 +48,9 @@ pub struct ThreePlaneConfig {
     pub max_nominal_rms_mm: f64,
     /// A measured normal further than this (degrees) from its nominal is refused.
     pub max_normal_mismatch_deg: f64,
+    /// Smallest `|det [n₀ n₁ n₂]|` of the unit face normals (1 for three orthogonal faces);
+    /// below it the corner is refused as unobservable.
+    pub min_independence: f64,
 }
 
 impl Default for ThreePlaneConfig {
@@ -58,6 +61,7 @@ impl Default for ThreePlaneConfig {
             max_plane_rms_mm: 0.2,
             max_nominal_rms_mm: 0.01,
             max_normal_mismatch_deg: 10.0,
+            min_independence: 0.1,
         }
     }
 }
@@ -283,6 +287,7 @@ fn check_config(cfg: &ThreePlaneConfig) -> Result<(), ThreePlaneError> {
         (cfg.max_plane_rms_mm, "max_plane_rms_mm"),
         (cfg.max_nominal_rms_mm, "max_nominal_rms_mm"),
         (cfg.max_normal_mismatch_deg, "max_normal_mismatch_deg"),
+        (cfg.min_independence, "min_independence"),
     ] {
         if !(v.is_finite() && v > 0.0) {
             return Err(ThreePlaneError::BadConfig { field });
@@ -317,7 +322,7 @@ fn check_geometry(
         }
     }
     let det = normals(planes).determinant().abs();
-    if det < cfg.min_face_angle_deg.to_radians().sin().powi(2) * 0.5 {
+    if det < cfg.min_independence {
         return Err(coplanar(planes, set));
     }
     Ok(())
@@ -562,6 +567,30 @@ mod tests {
             Err(ThreePlaneError::NormalsCoplanar {
                 set: PointSet::Nominal,
                 ..
+            })
+        ));
+    }
+
+    #[test]
+    fn the_independence_limit_comes_from_the_config() {
+        let inp = input(&nominal_frame(), 3, 0.0, 0);
+        assert!(solve(&inp, &ThreePlaneConfig::default()).is_ok());
+        let strict = ThreePlaneConfig {
+            min_independence: 1.5,
+            ..ThreePlaneConfig::default()
+        };
+        assert!(matches!(
+            solve(&inp, &strict),
+            Err(ThreePlaneError::NormalsCoplanar { det, .. }) if (det - 1.0).abs() < 1e-9
+        ));
+        let off = ThreePlaneConfig {
+            min_independence: 0.0,
+            ..ThreePlaneConfig::default()
+        };
+        assert!(matches!(
+            solve(&inp, &off),
+            Err(ThreePlaneError::BadConfig {
+                field: "min_independence"
             })
         ));
     }
