@@ -4,9 +4,13 @@
 //! Interface contract (the shell depends on it; keep it stable):
 //! - [`Engine::handle_line`] gets one framed, printable-ASCII line without terminator and
 //!   returns the reply (without terminator, at most 79 bytes) and any effects.
-//! - [`Engine::on_laser`] / [`Engine::on_edge`] feed sensor events as they arrive.
+//! - [`Engine::on_laser`] / [`Engine::on_edge`] / [`Engine::on_bounce`] feed sensor
+//!   events as they arrive.
 //! - [`Engine::on_tick`] lets time-outs fire when nothing arrives.
 //! - [`Engine::on_disconnect`] aborts a running procedure; nothing partial is saved.
+//! - A finished run's [`Effect::Save`] is a two-phase commit: the result stays pending
+//!   (not readable with `GET`, not known to later runs) until the shell confirms it is on
+//!   disk with [`Engine::commit_saved`], or drops it with [`Engine::abort_unsaved`].
 //!
 //! Pure: the time comes in with every call; results leave as [`Effect`]s. No socket, file
 //! or clock here.
@@ -36,7 +40,8 @@ use std::collections::{BTreeMap, HashMap, VecDeque};
 /// Something the shell must do after a call into the engine.
 #[derive(Debug, Clone, PartialEq)]
 pub enum Effect {
-    /// Persist a finished calibration (atomically) and make it the latest for its object.
+    /// Persist a finished calibration (atomically) and make it the latest for its object;
+    /// then confirm with [`Engine::commit_saved`] (or [`Engine::abort_unsaved`] on failure).
     Save(Box<CalibrationRecord>),
     /// Keep a run its quality limits refused, with its inputs and figure, so an operator
     /// can see why. Never a result: `quality.ok` is false, and it is kept apart from the
@@ -66,6 +71,14 @@ impl Response {
 const LASER_CAPACITY: usize = 200_000;
 /// Beam edges kept.
 const EDGE_CAPACITY: usize = 20_000;
+/// Stamps of edge-sequence gaps and of debounced bounces kept (older ones cannot fall
+/// in a step's window any more than the edges they sat between).
+const MARK_CAPACITY: usize = 1_000;
+/// A beam step with more debounced bounces than this is refused (`ERR 432`). Each bounce
+/// can shift the edge it sits on by up to twice the debounce window; more than a few in
+/// one step means a line is chattering (a loose connector, a dirty beam, a vibrating
+/// bracket) and the edges that came through are not trusted.
+pub const MAX_BOUNCES_PER_STEP: usize = 4;
 /// `LASER` answers only with a reading at most this old.
 const LASER_FRESH: Nanos = 100 * crate::time::MS;
 
@@ -90,6 +103,14 @@ struct Finished {
     quality: Option<Quality>,
 }
 
+/// A finished run's result while the shell saves it.
+#[derive(Debug, Clone)]
+struct Unsaved {
+    run_id: u64,
+    finished: Finished,
+    record: CalibrationRecord,
+}
+
 /// Per-session protocol state and the running procedure.
 #[derive(Debug)]
 pub struct Engine {
@@ -101,11 +122,14 @@ pub struct Engine {
     laser: VecDeque<LaserReading>,
     edges: VecDeque<EdgeEvent>,
     last_edge_seq: Option<u64>,
-    edge_gaps: Vec<Nanos>,
+    edge_gaps: VecDeque<Nanos>,
+    bounces: VecDeque<Nanos>,
     controller_edge_seq: u64,
     run: Option<Run>,
     pending: Option<ErrorReply>,
     finished: Option<Finished>,
+    unsaved: Option<Unsaved>,
+    last_request_at: Option<Nanos>,
     calc: Calculator,
 }
 
@@ -123,11 +147,14 @@ impl Engine {
             laser: VecDeque::new(),
             edges: VecDeque::new(),
             last_edge_seq: None,
-            edge_gaps: Vec::new(),
+            edge_gaps: VecDeque::new(),
+            bounces: VecDeque::new(),
             controller_edge_seq: 0,
             run: None,
             pending: None,
             finished: None,
+            unsaved: None,
+            last_request_at: None,
             calc: Calculator::default(),
         }
     }
@@ -143,12 +170,38 @@ impl Engine {
         &self.known
     }
 
+    /// When the last well-formed request arrived (whatever its answer); a line the
+    /// parser refused does not count. The shell's idle timeout runs from here.
+    pub fn last_request_at(&self) -> Option<Nanos> {
+        self.last_request_at
+    }
+
+    /// The shell saved run `run_id`'s result: it becomes readable with `GET` and known to
+    /// later runs. Returns false (and changes nothing) when no such result is pending.
+    pub fn commit_saved(&mut self, run_id: u64) -> bool {
+        let Some(u) = self.unsaved.take_if(|u| u.run_id == run_id) else {
+            return false;
+        };
+        self.finished = Some(u.finished);
+        self.known.push(u.record);
+        true
+    }
+
+    /// The shell could not save run `run_id`'s result: it is dropped, so `GET` finds
+    /// nothing and no later run builds on it.
+    pub fn abort_unsaved(&mut self, run_id: u64) {
+        if self.unsaved.take_if(|u| u.run_id == run_id).is_some() {
+            tracing::warn!(run_id, "result not saved: discarded");
+        }
+    }
+
     /// Handles one request line.
     pub fn handle_line(&mut self, now: Nanos, line: &str) -> Response {
         let req = match parse(line) {
             Ok(r) => r,
             Err(e) => return Response::line(err(e.code(), &e.to_string())),
         };
+        self.last_request_at = Some(now);
         if !self.hello && !matches!(req, Request::Hello(_)) {
             return Response::line(err(410, "no handshake yet: send HELLO 1"));
         }
@@ -170,10 +223,7 @@ impl Engine {
 
     /// A laser reading arrived.
     pub fn on_laser(&mut self, reading: LaserReading) {
-        self.laser.push_back(reading);
-        while self.laser.len() > LASER_CAPACITY {
-            self.laser.pop_front();
-        }
+        push_capped(&mut self.laser, reading, LASER_CAPACITY);
     }
 
     /// A beam edge arrived.
@@ -185,18 +235,21 @@ impl Engine {
                     got = edge.seq,
                     "edge events lost"
                 );
-                self.edge_gaps.push(edge.stamp);
+                push_capped(&mut self.edge_gaps, edge.stamp, MARK_CAPACITY);
             }
         }
         self.last_edge_seq = Some(edge.seq);
         self.push_edge(edge);
     }
 
+    /// The edge filter dropped a bounce (a pulse shorter than the debounce window) on a
+    /// beam at `stamp`; a beam step with more than [`MAX_BOUNCES_PER_STEP`] is refused.
+    pub fn on_bounce(&mut self, stamp: Nanos) {
+        push_capped(&mut self.bounces, stamp, MARK_CAPACITY);
+    }
+
     fn push_edge(&mut self, edge: EdgeEvent) {
-        self.edges.push_back(edge);
-        while self.edges.len() > EDGE_CAPACITY {
-            self.edges.pop_front();
-        }
+        push_capped(&mut self.edges, edge, EDGE_CAPACITY);
     }
 
     /// Time passed with nothing arriving; returns effects of time-outs (none saved).
@@ -522,7 +575,7 @@ impl Engine {
         track: &'a Aligner,
         laser: &'a [LaserReading],
         edges: &'a [EdgeEvent],
-        edge_gaps: &[Nanos],
+        edge_gaps: &VecDeque<Nanos>,
         now: Nanos,
         since: Nanos,
     ) -> Ctx<'a> {
@@ -598,11 +651,19 @@ impl Engine {
             since,
         );
         let samples = samples_between(&self.track, since, now);
+        let bounces = self
+            .bounces
+            .iter()
+            .filter(|b| **b >= since && **b <= now)
+            .count();
         let Some(run) = self.run.as_mut() else {
             return Err(ErrorReply::new(412, "no procedure is running"));
         };
         let _g = run.span.clone().entered();
-        let result = call(run.procedure.as_mut(), &ctx);
+        let result = match refuse_bounce_storm(run.kind, label, bounces) {
+            Err(e) => Err(e),
+            Ok(()) => call(run.procedure.as_mut(), &ctx),
+        };
         match &result {
             Ok(body) => {
                 tracing::info!(step = label, result = %body, laser = laser.len(), edges = edges.len(), "step ended")
@@ -659,11 +720,15 @@ impl Engine {
             "run finished"
         );
         let record = self.record(&mut run, now, outcome, quality.clone());
-        self.finished = Some(Finished {
-            literals: record.literals.clone(),
-            quality: Some(quality),
+        self.finished = None;
+        self.unsaved = Some(Unsaved {
+            run_id: run.id,
+            finished: Finished {
+                literals: record.literals.clone(),
+                quality: Some(quality),
+            },
+            record: record.clone(),
         });
-        self.known.push(record.clone());
         Ok(Response {
             reply: ok(&format!("DONE {}", run.id)),
             effects: vec![Effect::Save(Box::new(record))],
@@ -721,6 +786,30 @@ impl Engine {
             .get(key)
             .cloned()
             .ok_or_else(|| ErrorReply::new(414, format!("no result key {key}")))
+    }
+}
+
+/// `ERR 432` for a step of a beam procedure with more than [`MAX_BOUNCES_PER_STEP`]
+/// bounces in its window.
+fn refuse_bounce_storm(kind: ProcedureKind, label: &str, bounces: usize) -> Result<(), ErrorReply> {
+    let uses_beams = matches!(
+        kind,
+        ProcedureKind::UshapeTool | ProcedureKind::UshapeObject | ProcedureKind::UshapeAdjust
+    );
+    if !uses_beams || bounces <= MAX_BOUNCES_PER_STEP {
+        return Ok(());
+    }
+    Err(ErrorReply::new(
+        432,
+        format!("{label}: {bounces} beam bounces, at most {MAX_BOUNCES_PER_STEP}; redo it"),
+    ))
+}
+
+/// Appends `item`, dropping the oldest beyond `capacity`.
+fn push_capped<T>(ring: &mut VecDeque<T>, item: T, capacity: usize) {
+    ring.push_back(item);
+    while ring.len() > capacity {
+        ring.pop_front();
     }
 }
 

@@ -93,6 +93,9 @@ pub enum FilterNote {
         beam: BeamId,
         /// Pulse width, ns.
         width: Nanos,
+        /// When the pulse began, in the events' domain (kernel stamp less the response
+        /// time), so a step can count the bounces in its window.
+        stamp: Nanos,
     },
     /// An edge on a line that is not one of the two beams; dropped.
     UnknownLine {
@@ -108,6 +111,52 @@ impl FilterNote {
             self,
             FilterNote::SameDirection { .. } | FilterNote::OutOfOrder { .. }
         )
+    }
+}
+
+/// What the edge pipeline passes on to the daemon: the edges, and the bounces the
+/// debounce removed (a step with too many is refused; see
+/// [`crate::procedure::engine::MAX_BOUNCES_PER_STEP`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum BeamSignal {
+    /// An edge.
+    Edge(EdgeEvent),
+    /// A pulse on `beam` starting at `stamp` was dropped as a bounce.
+    Bounce {
+        /// The beam.
+        beam: BeamId,
+        /// When the pulse began, in the events' domain.
+        stamp: Nanos,
+    },
+}
+
+impl From<EdgeEvent> for BeamSignal {
+    fn from(e: EdgeEvent) -> Self {
+        BeamSignal::Edge(e)
+    }
+}
+
+/// A consumer of bare edges gets the edges; a bounce is not an edge.
+impl TryFrom<BeamSignal> for EdgeEvent {
+    type Error = BeamSignal;
+
+    fn try_from(s: BeamSignal) -> Result<Self, Self::Error> {
+        match s {
+            BeamSignal::Edge(e) => Ok(e),
+            other => Err(other),
+        }
+    }
+}
+
+impl FilterOutput {
+    /// The output as signals: the bounces, then the events (a consumer places both by
+    /// their stamps).
+    pub fn signals(&self) -> impl Iterator<Item = BeamSignal> + '_ {
+        let bounces = self.notes.iter().filter_map(|n| match *n {
+            FilterNote::Bounce { beam, stamp, .. } => Some(BeamSignal::Bounce { beam, stamp }),
+            _ => None,
+        });
+        bounces.chain(self.events.iter().copied().map(BeamSignal::Edge))
     }
 }
 
@@ -193,6 +242,7 @@ impl EdgeFilter {
                 out.notes.push(FilterNote::Bounce {
                     beam,
                     width: raw.stamp.saturating_sub(p.stamp),
+                    stamp: p.stamp.saturating_sub(self.cfg.response),
                 });
             }
             Some(p) => {
@@ -368,7 +418,19 @@ mod tests {
             out.notes,
             vec![FilterNote::Bounce {
                 beam: 1,
-                width: 300_000
+                width: 300_000,
+                stamp: 10 * MS - 250_000,
+            }]
+        );
+        let bounces: Vec<_> = out
+            .signals()
+            .filter(|s| matches!(s, BeamSignal::Bounce { .. }))
+            .collect();
+        assert_eq!(
+            bounces,
+            vec![BeamSignal::Bounce {
+                beam: 1,
+                stamp: 10 * MS - 250_000
             }]
         );
         let states: Vec<_> = out.events.iter().map(|e| e.state).collect();

@@ -5,9 +5,13 @@
 //! disturbing the first; peers outside `controller.allow` are logged and closed. Each
 //! session reads framed lines ([`LineCodec`]), answers framing errors itself
 //! (`ERR 401`/`402`) and rate-limit excess (`ERR 421`), and passes every other line to
-//! its engine. Sensor events go to the active session's engine (counted and dropped when
-//! there is none). `Effect::Save` goes to [`Storage`] before the reply leaves, so `OK
-//! DONE` means the result is on disk. An idle session is closed and its run aborted;
+//! its engine. Sensor events go to the active session's engine (counted apart and dropped
+//! when there is none). `Effect::Save` goes to [`Storage`] before the reply leaves, so
+//! `OK DONE` means the result is on disk; only then is it committed to the engine
+//! ([`Engine::commit_saved`]). A failed save answers `ERR 500` and drops the result
+//! ([`Engine::abort_unsaved`]): `GET` finds nothing and no later run builds on it. A
+//! session with no well-formed request for `idle_timeout_s` is closed and its run
+//! aborted (framing errors, rate-limited and unparsable lines do not keep it open);
 //! shutdown aborts the run too (`Engine::on_disconnect`), never applying it.
 //!
 //! All times given to the engine, the rate limit and the idle timeout come from
@@ -19,7 +23,8 @@ use crate::procedure::config::ProcedureConfig;
 use crate::procedure::engine::{Effect, Engine};
 use crate::protocol::codec::{check_reply, FrameError, LineCodec};
 use crate::record::CalibrationRecord;
-use crate::sensor::{EdgeEvent, LaserReading};
+use crate::sensor::edges::BeamSignal;
+use crate::sensor::LaserReading;
 use crate::shell::clock::{wall_clock_rfc3339, Clock};
 use crate::shell::link::{self, Backoff, LinkError, TokenBucket};
 use crate::shell::notify::{watchdog_interval_from_env, Notifier};
@@ -52,20 +57,29 @@ pub struct DaemonIo {
     pub clock: Arc<dyn Clock>,
     /// Laser readings; `None`: spawn the serial adapter from `config.laser` if set.
     pub laser: Option<mpsc::Receiver<LaserReading>>,
-    /// Beam edges; `None`: spawn the GPIO adapter from `config.beams` if set.
-    pub edges: Option<mpsc::Receiver<EdgeEvent>>,
+    /// Beam edges and debounced bounces (what [`crate::shell::gpio::spawn_edge_pipeline`]
+    /// sends); `None`: spawn the GPIO adapter from `config.beams` if set.
+    pub edges: Option<mpsc::Receiver<BeamSignal>>,
 }
 
-/// Counters, each incremented after the engine has consumed the item (the virtual cell
-/// waits on them to keep in step with virtual time).
+/// Counters, each incremented after the engine has consumed the item, or after it was
+/// dropped for want of a session (the virtual cell waits on them to keep in step with
+/// virtual time; a soak compares consumed with sent to find drops).
 #[derive(Debug, Default)]
 pub struct Metrics {
     /// Request lines handled by an engine (framing errors and rate-limited lines excluded).
     pub requests: AtomicU64,
-    /// Laser readings consumed (by the active engine, or dropped when no session).
+    /// Laser readings consumed by the active session's engine.
     pub laser_readings: AtomicU64,
-    /// Beam edges consumed (likewise).
+    /// Laser readings dropped because no session was active.
+    pub laser_dropped_no_session: AtomicU64,
+    /// Beam edges consumed by the active session's engine.
     pub edges: AtomicU64,
+    /// Beam edges dropped because no session was active.
+    pub edges_dropped_no_session: AtomicU64,
+    /// Debounced bounces counted by the active session's engine (dropped with no session,
+    /// like the edges, and counted in `edges_dropped_no_session`).
+    pub bounces: AtomicU64,
     /// Results saved to storage.
     pub saved: AtomicU64,
     /// Controller sessions started.
@@ -114,7 +128,7 @@ pub struct Daemon {
     endpoint: Endpoint,
     shared: Arc<Shared>,
     laser: Option<mpsc::Receiver<LaserReading>>,
-    edges: Option<mpsc::Receiver<EdgeEvent>>,
+    edges: Option<mpsc::Receiver<BeamSignal>>,
     sensor_tasks: Vec<JoinHandle<()>>,
 }
 
@@ -263,7 +277,7 @@ impl Daemon {
                     }
                 },
                 edge = recv_opt(&mut edges) => match edge {
-                    Some(e) => forward(&shared, &active, SensorEvent::Edge(e)).await,
+                    Some(e) => forward(&shared, &active, SensorEvent::Beam(e)).await,
                     None => {
                         warn!("the beam adapter stopped");
                         edges = None;
@@ -371,7 +385,7 @@ impl Dialer {
 
 enum SensorEvent {
     Laser(LaserReading),
-    Edge(EdgeEvent),
+    Beam(BeamSignal),
 }
 
 struct ActiveSession {
@@ -394,8 +408,8 @@ async fn forward(shared: &Shared, active: &Option<ActiveSession>, ev: SensorEven
         None => Some(ev),
     };
     match unsent {
-        Some(SensorEvent::Laser(_)) => bump(&shared.metrics.laser_readings),
-        Some(SensorEvent::Edge(_)) => bump(&shared.metrics.edges),
+        Some(SensorEvent::Laser(_)) => bump(&shared.metrics.laser_dropped_no_session),
+        Some(SensorEvent::Beam(_)) => bump(&shared.metrics.edges_dropped_no_session),
         None => {}
     }
 }
@@ -477,7 +491,7 @@ struct Session {
     peer: SocketAddr,
     engine: Engine,
     bucket: TokenBucket,
-    last_request: Nanos,
+    opened_at: Nanos,
     idle_limit: Nanos,
     run_span: Option<Span>,
 }
@@ -494,7 +508,7 @@ impl Session {
             peer,
             engine,
             bucket,
-            last_request: now,
+            opened_at: now,
             idle_limit,
             run_span: None,
         }
@@ -556,9 +570,14 @@ impl Session {
                 self.engine.on_laser(r);
                 bump(&self.shared.metrics.laser_readings);
             }
-            SensorEvent::Edge(e) => {
+            SensorEvent::Beam(BeamSignal::Edge(e)) => {
                 self.engine.on_edge(e);
                 bump(&self.shared.metrics.edges);
+            }
+            SensorEvent::Beam(BeamSignal::Bounce { beam, stamp }) => {
+                debug!(beam, stamp, "bounce counted for the step");
+                self.engine.on_bounce(stamp);
+                bump(&self.shared.metrics.bounces);
             }
         }
     }
@@ -571,14 +590,14 @@ impl Session {
                 error!("result from a time-out not saved: {e}");
             }
         }
-        (now.saturating_sub(self.last_request) > self.idle_limit)
+        let last_request = self.engine.last_request_at().unwrap_or(self.opened_at);
+        (now.saturating_sub(last_request) > self.idle_limit)
             .then_some(End::Idle(self.shared.controller.idle_timeout_s))
     }
 
     /// The reply to one framed line, and whether the session ends after it.
     async fn answer(&mut self, frame: Result<String, FrameError>) -> (String, bool) {
         let now = self.shared.clock.now();
-        self.last_request = now;
         if !self.bucket.try_take(now) {
             debug!("rate limit exceeded");
             let rate = self.shared.controller.rate_limit_per_s;
@@ -640,9 +659,21 @@ impl Session {
         }
     }
 
+    /// Carries out one effect; a save is committed to the engine only once it is on
+    /// disk, and dropped from it when it is not.
     async fn apply(&mut self, effect: Effect) -> Result<(), StorageError> {
         match effect {
-            Effect::Save(record) => self.save(*record).await,
+            Effect::Save(record) => {
+                let run_id = record.run_id;
+                let saved = self.save(*record).await;
+                match saved {
+                    Ok(()) => {
+                        self.engine.commit_saved(run_id);
+                    }
+                    Err(_) => self.engine.abort_unsaved(run_id),
+                }
+                saved
+            }
             Effect::KeepRefused(record) => self.keep_refused(*record).await,
         }
     }
@@ -713,6 +744,7 @@ fn lock_storage(shared: &Shared) -> std::sync::MutexGuard<'_, Storage> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::sensor::EdgeEvent;
     use crate::shell::clock::VirtualClock;
     use tokio::io::{AsyncBufReadExt, AsyncWriteExt, BufReader};
 
@@ -770,21 +802,31 @@ mod tests {
             stamp: 1,
             value: crate::sensor::Reading::Valid(85.0),
         };
-        ltx.send(reading).await.unwrap();
-        wait_for(&m.laser_readings, 1).await;
-        let conn = TcpStream::connect(addr).await.unwrap();
-        wait_for(&m.sessions, 1).await;
-        ltx.send(reading).await.unwrap();
-        etx.send(EdgeEvent {
+        let edge = EdgeEvent {
             beam: 1,
             state: crate::sensor::BeamState::Blocked,
             stamp: 2,
             seq: 0,
-        })
-        .await
-        .unwrap();
-        wait_for(&m.laser_readings, 2).await;
+        };
+        ltx.send(reading).await.unwrap();
+        etx.send(edge.into()).await.unwrap();
+        wait_for(&m.laser_dropped_no_session, 1).await;
+        wait_for(&m.edges_dropped_no_session, 1).await;
+        let conn = TcpStream::connect(addr).await.unwrap();
+        wait_for(&m.sessions, 1).await;
+        ltx.send(reading).await.unwrap();
+        etx.send(edge.into()).await.unwrap();
+        etx.send(BeamSignal::Bounce { beam: 1, stamp: 3 })
+            .await
+            .unwrap();
+        wait_for(&m.laser_readings, 1).await;
         wait_for(&m.edges, 1).await;
+        wait_for(&m.bounces, 1).await;
+        // Consumed and dropped are apart: the dropped ones are not counted consumed.
+        assert_eq!(m.laser_readings.load(Ordering::SeqCst), 1);
+        assert_eq!(m.edges.load(Ordering::SeqCst), 1);
+        assert_eq!(m.laser_dropped_no_session.load(Ordering::SeqCst), 1);
+        assert_eq!(m.edges_dropped_no_session.load(Ordering::SeqCst), 1);
         let mut rd = BufReader::new(conn);
         rd.get_mut().write_all(b"PING\n").await.unwrap();
         let mut line = String::new();
@@ -902,13 +944,13 @@ mod tests {
             let accepted = tokio::time::timeout(Duration::from_secs(10), controller.accept());
             let (conn, _) = accepted.await.unwrap().unwrap();
             let mut rd = BufReader::new(conn);
-            rd.get_mut().write_all(b"PING\n").await.unwrap();
+            rd.get_mut().write_all(b"HELLO 1\nPING\n").await.unwrap();
             let mut line = String::new();
             rd.read_line(&mut line).await.unwrap();
-            assert!(
-                line.starts_with("OK") || line.starts_with("ERR"),
-                "{line:?}"
-            );
+            assert!(line.starts_with("OK HELLO 1 cellcal"), "{line:?}");
+            line.clear();
+            rd.read_line(&mut line).await.unwrap();
+            assert_eq!(line, "OK PONG\n");
             assert_eq!(m.sessions.load(Ordering::SeqCst), round);
             // The controller drops the link; cellcal must dial again.
         }

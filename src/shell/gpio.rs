@@ -7,9 +7,8 @@
 //! module must not interpret edges itself: polarity, debounce and gaps are the filter's.
 
 use crate::sensor::edges::{
-    EdgeFilter, EdgeFilterConfig, EdgeKind, FilterNote, FilterOutput, Polarity, RawEdge,
+    BeamSignal, EdgeFilter, EdgeFilterConfig, EdgeKind, FilterNote, FilterOutput, Polarity, RawEdge,
 };
-use crate::sensor::EdgeEvent;
 use crate::shell::clock::Clock;
 use crate::time::Nanos;
 use serde::{Deserialize, Serialize};
@@ -169,7 +168,7 @@ impl EdgeSource for ChannelEdgeSource {
 fn log_notes(notes: &[FilterNote]) {
     for note in notes {
         match note {
-            FilterNote::Bounce { beam, width } => {
+            FilterNote::Bounce { beam, width, .. } => {
                 tracing::debug!(
                     beam,
                     width_ns = width,
@@ -184,10 +183,15 @@ fn log_notes(notes: &[FilterNote]) {
     }
 }
 
-async fn forward(out: FilterOutput, tx: &mpsc::Sender<EdgeEvent>) -> bool {
+/// Sends what `tx`'s item type can carry: a [`BeamSignal`] consumer (the daemon) gets the
+/// bounces too, an [`EdgeEvent`](crate::sensor::EdgeEvent) consumer only the edges.
+async fn forward<T>(out: FilterOutput, tx: &mpsc::Sender<T>) -> bool
+where
+    T: TryFrom<BeamSignal> + Send,
+{
     log_notes(&out.notes);
-    for e in out.events {
-        if tx.send(e).await.is_err() {
+    for item in out.signals().filter_map(|s| T::try_from(s).ok()) {
+        if tx.send(item).await.is_err() {
             return false;
         }
     }
@@ -197,11 +201,17 @@ async fn forward(out: FilterOutput, tx: &mpsc::Sender<EdgeEvent>) -> bool {
 /// Runs `source` → [`EdgeFilter`] → `tx` until the source ends or fails (then pending
 /// edges are flushed and `tx` is dropped, which the consumer sees) or `tx` closes. A
 /// pending edge is released once no further edge arrived for the debounce window.
-pub fn spawn_edge_pipeline<S: EdgeSource + 'static>(
+/// `T` is [`BeamSignal`] (edges and debounced bounces; what the daemon takes) or
+/// [`EdgeEvent`](crate::sensor::EdgeEvent) (edges only).
+pub fn spawn_edge_pipeline<S, T>(
     mut source: S,
     cfg: &BeamsConfig,
-    tx: mpsc::Sender<EdgeEvent>,
-) -> tokio::task::JoinHandle<()> {
+    tx: mpsc::Sender<T>,
+) -> tokio::task::JoinHandle<()>
+where
+    S: EdgeSource + 'static,
+    T: TryFrom<BeamSignal> + Send + 'static,
+{
     let filter_cfg = cfg.filter_config();
     let window = Duration::from_nanos(filter_cfg.debounce.max(0) as u64);
     tokio::spawn(async move {
@@ -360,11 +370,14 @@ pub use cdev::GpioEdgeSource;
 /// `source = "controller"` nothing is opened (the edges come as `E` lines) and the task
 /// just waits for `tx` to close. If the lines cannot be opened the error is logged and
 /// `tx` dropped, which the consumer sees as the end of the beams.
-pub fn spawn_beams(
+pub fn spawn_beams<T>(
     cfg: BeamsConfig,
     clock: Arc<dyn Clock>,
-    tx: mpsc::Sender<EdgeEvent>,
-) -> tokio::task::JoinHandle<()> {
+    tx: mpsc::Sender<T>,
+) -> tokio::task::JoinHandle<()>
+where
+    T: TryFrom<BeamSignal> + Send + 'static,
+{
     if cfg.source == BeamSource::Controller {
         tracing::info!("beams: edges come from the controller's inputs");
         return tokio::spawn(async move { tx.closed().await });
@@ -468,7 +481,7 @@ mod tests {
             chip: "/nonexistent/gpiochip9".into(),
             ..BeamsConfig::default()
         };
-        let (tx, mut rx) = mpsc::channel(4);
+        let (tx, mut rx) = mpsc::channel::<BeamSignal>(4);
         let clock: Arc<dyn Clock> = Arc::new(crate::shell::clock::MonotonicClock);
         spawn_beams(cfg, clock, tx).await.unwrap();
         assert!(rx.recv().await.is_none());

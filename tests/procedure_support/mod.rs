@@ -100,6 +100,7 @@ impl Cell {
         );
         for e in effects {
             if let Effect::Save(r) = e {
+                self.engine.commit_saved(r.run_id);
                 self.saved.push(*r);
             }
         }
