@@ -27,6 +27,9 @@ const LATEST: &str = "latest.json";
 /// Where refused runs are kept, beside `results/`.
 const REFUSED: &str = "refused";
 const TMP_PREFIX: &str = ".tmp-";
+/// Refused runs kept per object when `storage.keep_history` is 0 (keep all results): a
+/// controller repeating a refused run must not fill the disk the good results need.
+pub const REFUSED_KEEP: usize = 50;
 
 /// Why storage failed.
 #[derive(Debug, thiserror::Error)]
@@ -287,6 +290,7 @@ impl Storage {
 
     /// Keeps a refused run under `<data_dir>/refused/<object>/` with its figure, for the
     /// operator; `results/` and `latest.json` are untouched and it is never loaded back.
+    /// The newest `keep_history` (or [`REFUSED_KEEP`] when that is 0) are kept per object.
     pub fn keep_refused(&self, record: &CalibrationRecord) -> Result<PathBuf, StorageError> {
         if !valid_object_name(&record.object) {
             return Err(StorageError::BadObjectName(record.object.clone()));
@@ -297,6 +301,11 @@ impl Storage {
         let name = self.unused_name(&dir, record);
         let path = write_json_atomic(&dir, &name, record)?;
         crate::shell::figure::save_beside(&path, record);
+        let keep = match self.config.keep_history {
+            0 => REFUSED_KEEP,
+            k => k.min(REFUSED_KEEP),
+        };
+        prune_to(&dir, keep);
         Ok(path)
     }
 
@@ -316,18 +325,21 @@ impl Storage {
     }
 
     fn prune(&self, dir: &Path) {
-        let keep = self.config.keep_history;
-        if keep == 0 {
-            return;
+        if self.config.keep_history > 0 {
+            prune_to(dir, self.config.keep_history);
         }
-        let files = history_files(dir);
-        let excess = files.len().saturating_sub(keep);
-        for old in files.iter().take(excess) {
-            if let Err(e) = fs::remove_file(old) {
-                tracing::warn!(path = %old.display(), error = %e, "cannot prune old result");
-            }
-            let _ = fs::remove_file(old.with_extension("svg"));
+    }
+}
+
+/// Deletes the oldest history files in `dir` (and their figures) beyond the newest `keep`.
+fn prune_to(dir: &Path, keep: usize) {
+    let files = history_files(dir);
+    let excess = files.len().saturating_sub(keep);
+    for old in files.iter().take(excess) {
+        if let Err(e) = fs::remove_file(old) {
+            tracing::warn!(path = %old.display(), error = %e, "cannot prune an old record");
         }
+        let _ = fs::remove_file(old.with_extension("svg"));
     }
 }
 
@@ -484,6 +496,47 @@ mod tests {
         }
         let files = history_files(&dir.path().join("results/t"));
         assert_eq!(files.len(), 2);
+    }
+
+    fn refused_files(dir: &Path, object: &str) -> Vec<PathBuf> {
+        history_files(&dir.join(REFUSED).join(object))
+    }
+
+    #[test]
+    fn refused_runs_are_pruned_to_keep_history() {
+        let dir = tempfile::tempdir().unwrap();
+        let config = StorageConfig {
+            keep_history: 3,
+            ..cfg()
+        };
+        let s = Storage::open(dir.path(), config).unwrap();
+        for id in 1..=7 {
+            s.keep_refused(&record("t", id, "[0,0,0]")).unwrap();
+        }
+        let kept = refused_files(dir.path(), "t");
+        let names: Vec<_> = kept.iter().filter_map(|p| p.file_name()).collect();
+        assert_eq!(
+            names,
+            [
+                "20260101T000005Z-5.json",
+                "20260101T000006Z-6.json",
+                "20260101T000007Z-7.json"
+            ],
+            "the newest three are kept"
+        );
+    }
+
+    #[test]
+    fn refused_runs_are_capped_when_all_results_are_kept() {
+        let dir = tempfile::tempdir().unwrap();
+        let s = Storage::open(dir.path(), cfg()).unwrap();
+        let mut r = record("t", 1, "[0,0,0]");
+        for _ in 0..REFUSED_KEEP + 5 {
+            s.keep_refused(&r).unwrap();
+            r.run_id += 1;
+        }
+        assert_eq!(refused_files(dir.path(), "t").len(), REFUSED_KEEP);
+        assert!(s.latest("t").is_none(), "never a result");
     }
 
     #[test]
