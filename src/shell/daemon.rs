@@ -898,6 +898,84 @@ mod tests {
         task.await.unwrap().unwrap();
     }
 
+    /// Sends `line` at virtual time `at_ns` and reads what comes back: `None` once the
+    /// daemon has closed the session.
+    async fn junk_at(
+        clock: &VirtualClock,
+        rd: &mut BufReader<TcpStream>,
+        at_ns: Nanos,
+        line: &[u8],
+    ) -> Option<String> {
+        clock.advance_to(at_ns);
+        tokio::time::sleep(TICK * 2).await;
+        let _ = rd.get_mut().write_all(line).await;
+        let mut reply = String::new();
+        let n = tokio::time::timeout(Duration::from_secs(5), rd.read_line(&mut reply))
+            .await
+            .expect("a reply or the close")
+            .unwrap_or(0);
+        (n > 0).then_some(reply)
+    }
+
+    #[tokio::test]
+    async fn malformed_lines_do_not_keep_an_idle_session_open() {
+        let clock = VirtualClock::new(0);
+        let mut config = loopback_config();
+        config.controller.idle_timeout_s = 1.0;
+        let io = DaemonIo {
+            clock: clock.clone(),
+            laser: None,
+            edges: None,
+        };
+        let (addr, m, stop, task, _dir) = start(config, io).await;
+        let mut rd = BufReader::new(TcpStream::connect(addr).await.unwrap());
+        wait_for(&m.sessions, 1).await;
+        // Every 0.7 s: a byte the framing refuses, then a printable line nothing parses.
+        let mut replies = vec![];
+        for (k, line) in [&b"\xff\n"[..], b"XYZZY\n"]
+            .iter()
+            .cycle()
+            .take(6)
+            .enumerate()
+        {
+            let at = (k as Nanos + 1) * 700_000_000;
+            match junk_at(&clock, &mut rd, at, line).await {
+                Some(reply) => replies.push(reply),
+                None => break,
+            }
+        }
+        assert!(
+            replies.len() < 6,
+            "junk every 0.7 s held a 1 s idle session open: {replies:?}"
+        );
+        assert!(replies.iter().all(|r| r.starts_with("ERR")), "{replies:?}");
+        wait_for(&m.sessions_ended, 1).await;
+        stop.send(()).unwrap();
+        task.await.unwrap().unwrap();
+    }
+
+    #[tokio::test]
+    async fn well_formed_requests_keep_a_session_open() {
+        let clock = VirtualClock::new(0);
+        let mut config = loopback_config();
+        config.controller.idle_timeout_s = 1.0;
+        let io = DaemonIo {
+            clock: clock.clone(),
+            laser: None,
+            edges: None,
+        };
+        let (addr, m, stop, task, _dir) = start(config, io).await;
+        let mut rd = BufReader::new(TcpStream::connect(addr).await.unwrap());
+        wait_for(&m.sessions, 1).await;
+        for k in 1..=6 {
+            let reply = junk_at(&clock, &mut rd, k * 700_000_000, b"PING\n").await;
+            assert!(reply.is_some(), "closed after {k} PINGs 0.7 s apart");
+        }
+        assert_eq!(m.sessions_ended.load(Ordering::SeqCst), 0);
+        stop.send(()).unwrap();
+        task.await.unwrap().unwrap();
+    }
+
     #[tokio::test]
     async fn refused_peer_is_counted() {
         let mut config = loopback_config();
