@@ -879,3 +879,60 @@ fn window_json(
         "edges": edges,
     })
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn edge(seq: u64, stamp: Nanos) -> EdgeEvent {
+        EdgeEvent {
+            beam: 1,
+            state: BeamState::Blocked,
+            stamp,
+            seq,
+        }
+    }
+
+    #[test]
+    fn gap_and_bounce_marks_stay_bounded_over_a_long_session() {
+        let mut engine = Engine::new(ProcedureConfig::default(), vec![]);
+        for k in 0..3 * MARK_CAPACITY as u64 {
+            // Every edge after the first comes after a lost one.
+            engine.on_edge(edge(2 * k, k as Nanos));
+            engine.on_bounce(k as Nanos);
+        }
+        assert_eq!(engine.edge_gaps.len(), MARK_CAPACITY);
+        assert_eq!(engine.bounces.len(), MARK_CAPACITY);
+        assert_eq!(
+            engine.edge_gaps.back(),
+            Some(&(3 * MARK_CAPACITY as Nanos - 1))
+        );
+    }
+
+    #[test]
+    fn nothing_pending_commits_nothing() {
+        let mut engine = Engine::new(ProcedureConfig::default(), vec![]);
+        assert!(!engine.commit_saved(1));
+        engine.abort_unsaved(1);
+        assert!(engine.known().is_empty());
+    }
+
+    #[test]
+    fn only_parsed_requests_count_as_activity() {
+        let mut engine = Engine::new(ProcedureConfig::default(), vec![]);
+        assert!(engine.handle_line(5, "XYZZY").reply.starts_with("ERR"));
+        assert_eq!(engine.last_request_at(), None);
+        assert!(engine.handle_line(7, "PING").reply.starts_with("ERR 410"));
+        assert_eq!(engine.last_request_at(), Some(7));
+    }
+
+    #[test]
+    fn a_beam_step_with_a_bounce_storm_is_refused_and_a_laser_step_is_not() {
+        let many = MAX_BOUNCES_PER_STEP + 1;
+        let e = refuse_bounce_storm(ProcedureKind::UshapeTool, "LOOP", many).unwrap_err();
+        assert_eq!(e.code, 432);
+        assert!(e.reason.contains("bounces"), "{}", e.reason);
+        assert!(refuse_bounce_storm(ProcedureKind::UshapeTool, "LOOP", many - 1).is_ok());
+        assert!(refuse_bounce_storm(ProcedureKind::LaserTool, "SCAN", many).is_ok());
+    }
+}
