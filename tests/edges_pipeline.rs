@@ -71,7 +71,7 @@ async fn a_u_tool_loop_gives_eight_stamped_edges_in_order() {
 #[tokio::test]
 async fn a_pending_edge_is_released_without_a_following_edge() {
     let (feed, source) = ChannelEdgeSource::channel(4);
-    let (tx, mut rx) = mpsc::channel(4);
+    let (tx, mut rx) = mpsc::channel::<EdgeEvent>(4);
     let _task = spawn_edge_pipeline(source, &cfg(1_000.0), tx);
     feed.send(raw(5, false, 7 * MS)).await.unwrap();
     // The source stays open: the debounce timer must release it.
@@ -120,7 +120,7 @@ async fn bounces_are_dropped_and_losses_leave_a_gap() {
 #[tokio::test]
 async fn closing_the_consumer_stops_the_pipeline() {
     let (feed, source) = ChannelEdgeSource::channel(4);
-    let (tx, rx) = mpsc::channel(4);
+    let (tx, rx) = mpsc::channel::<EdgeEvent>(4);
     let task = spawn_edge_pipeline(source, &cfg(0.0), tx);
     drop(rx);
     tokio::time::timeout(WAIT, task).await.unwrap().unwrap();
