@@ -433,7 +433,7 @@ mod tests {
         ("procedures", "laser_sigma_mm", "-1"),
         ("procedures", "robot_sigma_mm", "inf"),
         ("procedures", "hysteresis_mm", "nan"),
-        ("procedures", "max_sample_gap_ms", "-5"),
+        ("align", "max_gap_ms", "-5"),
         ("procedures", "min_readings", "0"),
         ("procedures", "min_kink", "nan"),
         ("procedures", "min_face_independence", "-1"),
@@ -525,7 +525,7 @@ mod tests {
                 "{leaf} has no range"
             );
         }
-        assert_eq!(ranged.len(), 47, "{ranged:?}");
+        assert_eq!(ranged.len(), 45, "{ranged:?}");
     }
 
     fn toml_number(v: f64, integer: bool) -> String {

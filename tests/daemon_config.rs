@@ -78,7 +78,7 @@ const BAD_VALUES: &[(&str, &str, &str)] = &[
     ("procedures", "laser_sigma_mm", "-1"),
     ("procedures", "robot_sigma_mm", "inf"),
     ("procedures", "hysteresis_mm", "nan"),
-    ("procedures", "max_sample_gap_ms", "-5"),
+    ("align", "max_gap_ms", "-5"),
     ("procedures", "min_readings", "0"),
     ("procedures", "min_kink", "nan"),
     ("procedures", "min_face_independence", "-1"),

@@ -59,7 +59,7 @@ impl Default for AlignConfig {
         Self {
             link_delay_ms: 7.0,
             interpolation: Interpolation::Cubic,
-            max_gap_ms: 60.0,
+            max_gap_ms: 50.0,
             offset_window_s: 60.0,
             min_offset_samples: 10,
             stamp_resolution_ms: 1.0,

@@ -11,7 +11,7 @@
 
 use super::CliError;
 use crate::config::{Config, DEFAULT_CONFIG_PATH, DEFAULT_DATA_DIR};
-use crate::sensor::EdgeEvent;
+use crate::sensor::edges::BeamSignal;
 use crate::shell::clock::{Clock, MonotonicClock};
 use crate::shell::daemon::{Daemon, DaemonError, DaemonIo};
 use crate::shell::gpio::{BeamSource, BeamsConfig};
@@ -86,7 +86,7 @@ async fn serve(config: Config, data_dir: PathBuf) -> Result<(), CliError> {
 fn open_beams(
     beams: &BeamsConfig,
     clock: &Arc<dyn Clock>,
-) -> Result<mpsc::Receiver<EdgeEvent>, CliError> {
+) -> Result<mpsc::Receiver<BeamSignal>, CliError> {
     let refused = |reason: String| {
         CliError::Config(format!(
             "beams.chip = {:?}, beams.lines = {:?}: {reason}",

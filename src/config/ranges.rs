@@ -296,16 +296,6 @@ fn procedures(p: &crate::procedure::config::ProcedureConfig) -> Vec<KeyRange> {
             p.hysteresis_mm,
             Range::closed(0.0, 1.0),
         ),
-        real(
-            "procedures.link_delay_ms",
-            p.link_delay_ms,
-            Range::closed(0.0, 1_000.0),
-        ),
-        real(
-            "procedures.max_sample_gap_ms",
-            p.max_sample_gap_ms,
-            Range::above(0.0, 10_000.0),
-        ),
         // The engine keeps at least 16 samples whatever is set; fewer would be ignored.
         int(
             "procedures.sample_capacity",

@@ -33,10 +33,6 @@ pub struct ProcedureConfig {
     pub edge_extra_latency_ms: f64,
     /// Beam hysteresis (blocked vs clear threshold), mm (report: 0.05).
     pub hysteresis_mm: f64,
-    /// One-way controller link delay, ms (report: 7).
-    pub link_delay_ms: f64,
-    /// Longest gap between pose samples that may be interpolated across, ms.
-    pub max_sample_gap_ms: f64,
     /// Pose samples kept per session (30 000: ten minutes at 50 Hz, longer than any run;
     /// bounds the memory of a session that streams for hours).
     pub sample_capacity: usize,
@@ -70,8 +66,6 @@ impl Default for ProcedureConfig {
             laser_extra_latency_ms: 0.0,
             edge_extra_latency_ms: 0.0,
             hysteresis_mm: 0.05,
-            link_delay_ms: 7.0,
-            max_sample_gap_ms: 50.0,
             sample_capacity: 30_000,
             settle_ms: 200.0,
             min_readings: 5,

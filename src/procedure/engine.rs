@@ -134,10 +134,18 @@ pub struct Engine {
 }
 
 impl Engine {
+    /// The same engine with its pose track under the `[align]` settings (link delay,
+    /// largest sample gap, offset window), before any sample arrived.
+    pub fn with_align(mut self, align: &AlignConfig) -> Self {
+        self.track = Aligner::new(align);
+        self
+    }
+
     /// A new engine for one session, knowing the latest stored calibrations (the laser
-    /// tool and U-tool results the object procedures build on).
+    /// tool and U-tool results the object procedures build on). Its pose track uses the
+    /// default `[align]` settings; [`Engine::with_align`] sets the configured ones.
     pub fn new(config: ProcedureConfig, known: Vec<CalibrationRecord>) -> Self {
-        let track = Aligner::new(&align_config(&config));
+        let track = Aligner::new(&AlignConfig::default());
         Self {
             config,
             known,
@@ -813,15 +821,6 @@ fn push_capped<T>(ring: &mut VecDeque<T>, item: T, capacity: usize) {
     }
 }
 
-/// The aligner settings implied by the procedure configuration.
-pub fn align_config(config: &ProcedureConfig) -> AlignConfig {
-    AlignConfig {
-        link_delay_ms: config.link_delay_ms,
-        max_gap_ms: config.max_sample_gap_ms,
-        ..AlignConfig::default()
-    }
-}
-
 /// The pose samples whose local time lies in `[from, to]`.
 fn samples_between(track: &Aligner, from: Nanos, to: Nanos) -> Vec<(Nanos, Pose)> {
     track
@@ -891,6 +890,30 @@ mod tests {
             stamp,
             seq,
         }
+    }
+
+    /// The local time the engine's track gives controller time 1000 ms, after twelve
+    /// samples received exactly 10 ms after their controller stamps.
+    fn local_time_of_ctrl_1000(engine: Engine) -> Nanos {
+        let mut track = engine.track;
+        for k in 0..12u32 {
+            let ctrl_ms = 1000.0 + 20.0 * f64::from(k);
+            let recv = crate::time::from_secs((ctrl_ms + 10.0) / 1000.0);
+            track.push_sample(ctrl_ms, recv, Pose::identity()).unwrap();
+        }
+        track.ctrl_to_local(1000.0).unwrap()
+    }
+
+    #[test]
+    fn the_align_section_sets_the_track_link_delay() {
+        let engine = || Engine::new(ProcedureConfig::default(), vec![]);
+        let default = local_time_of_ctrl_1000(engine());
+        let short = AlignConfig {
+            link_delay_ms: AlignConfig::default().link_delay_ms - 4.0,
+            ..AlignConfig::default()
+        };
+        let configured = local_time_of_ctrl_1000(engine().with_align(&short));
+        assert_eq!(configured - default, crate::time::from_secs(0.004));
     }
 
     #[test]

@@ -18,6 +18,7 @@
 //! [`DaemonIo::clock`]; tokio timers only pace the polling. The protocol itself lives in
 //! the engine; this module must not interpret requests beyond logging them.
 
+use crate::align::AlignConfig;
 use crate::config::{Config, ConfigError, ControllerConfig, Role};
 use crate::procedure::config::ProcedureConfig;
 use crate::procedure::engine::{Effect, Engine};
@@ -120,6 +121,7 @@ struct Shared {
     metrics: Arc<Metrics>,
     storage: Mutex<Storage>,
     procedures: ProcedureConfig,
+    align: AlignConfig,
     controller: ControllerConfig,
 }
 
@@ -183,6 +185,7 @@ impl Daemon {
             metrics: Arc::new(Metrics::default()),
             storage: Mutex::new(storage),
             procedures: config.procedures.clone(),
+            align: config.align.clone(),
             controller: config.controller.clone(),
         });
         Ok(Daemon {
@@ -500,7 +503,7 @@ impl Session {
     fn new(shared: Arc<Shared>, peer: SocketAddr) -> Self {
         let now = shared.clock.now();
         let known = lock_storage(&shared).latest_records();
-        let engine = Engine::new(shared.procedures.clone(), known);
+        let engine = Engine::new(shared.procedures.clone(), known).with_align(&shared.align);
         let bucket = TokenBucket::new(shared.controller.rate_limit_per_s, now);
         let idle_limit = from_secs(shared.controller.idle_timeout_s);
         Self {

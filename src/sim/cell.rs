@@ -844,13 +844,11 @@ fn daemon_config(compensate: bool, laser: &LaserParams) -> (Config, LaserConfig,
     // The link's data sheet: 7 ± 0.5 ms one way, never below 5 ms. The aligner's envelope
     // already holds the minimum delay, so the value to configure is that minimum.
     config.align.link_delay_ms = LINK_MIN_DELAY_MS;
-    config.procedures.link_delay_ms = LINK_MIN_DELAY_MS;
     if !compensate {
         lcfg.response_time_ms = 0.0;
         lcfg.averaging_delay_ms = 0.0;
         bcfg.response_time_us = 0.0;
         config.align.link_delay_ms = 0.0;
-        config.procedures.link_delay_ms = 0.0;
     }
     (config, lcfg, bcfg)
 }
