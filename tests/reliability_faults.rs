@@ -301,15 +301,23 @@ fn pty_behind(link: &Path) -> (SerialStream, SerialStream) {
 }
 
 /// Writes `frame` until a reading with `want` arrives (the adapter may be reopening).
+/// Every reading that arrives meanwhile must be one of `sent` (the frames written so
+/// far): a reading decoded from garbage fails.
 async fn feed_until(
     master: &mut SerialStream,
     frame: &[u8],
     rx: &mut mpsc::Receiver<cellcal::sensor::LaserReading>,
     want: Reading,
+    sent: &[Reading],
 ) {
     for _ in 0..200 {
         let _ = master.write_all(frame).await;
         if let Ok(Some(r)) = tokio::time::timeout(Duration::from_millis(50), rx.recv()).await {
+            assert!(
+                sent.contains(&r.value),
+                "a reading that was never sent: {:?} (sent {sent:?})",
+                r.value
+            );
             if r.value == want {
                 return;
             }
@@ -330,20 +338,35 @@ async fn serial_unplug_and_replug_reopens_the_port_and_garbage_is_skipped() {
     let task = spawn_laser(cfg, clock, tx);
     let first = codec.ack_frame(100);
     let r1 = codec.reading_of_count(100);
-    feed_until(&mut master1, &first, &mut rx, r1).await;
-    // Garbage, a broken frame, then good frames: the codec resyncs.
+    let r2 = codec.reading_of_count(-250);
+    let r3 = codec.reading_of_count(777);
+    feed_until(&mut master1, &first, &mut rx, r1, &[r1]).await;
+    // Garbage, a frame with a wrong checksum, a broken frame, then good frames: the codec
+    // resyncs. A codec that took any of it for a frame would hand on a reading that was
+    // never sent (the bad-checksum frame says count 0x1337).
     let mut garbage = vec![0xFF, 0x02, 0x02, 0x06, 0x00, 0x13, 0x37, 0x03, 0x00];
+    let mut bad_bcc = codec.ack_frame(0x1337);
+    bad_bcc[5] ^= 0x5A;
+    garbage.extend_from_slice(&bad_bcc);
     garbage.extend_from_slice(&first[..4]);
     master1.write_all(&garbage).await.expect("write");
     let second = codec.ack_frame(-250);
-    feed_until(&mut master1, &second, &mut rx, codec.reading_of_count(-250)).await;
+    feed_until(&mut master1, &second, &mut rx, r2, &[r1, r2]).await;
     // Unplug: both sides of the pty go away; replug: a new pty behind the same path.
     drop(master1);
     drop(slave1);
     tokio::time::sleep(Duration::from_millis(200)).await;
     let (mut master2, _slave2) = pty_behind(&link);
     let third = codec.ack_frame(777);
-    feed_until(&mut master2, &third, &mut rx, codec.reading_of_count(777)).await;
+    feed_until(&mut master2, &third, &mut rx, r3, &[r1, r2, r3]).await;
+    // Nothing else is in the queue: no reading from the garbage came late.
+    while let Ok(r) = rx.try_recv() {
+        assert!(
+            [r1, r2, r3].contains(&r.value),
+            "a reading that was never sent: {:?}",
+            r.value
+        );
+    }
     task.abort();
 }
 

@@ -356,6 +356,7 @@ struct Cell<'a> {
     reporting: bool,
     laser_expected: u64,
     edges_expected: u64,
+    delivered: Delivered,
     effector: Effector,
     realtime: bool,
     wall_start: Nanos,
@@ -470,20 +471,33 @@ impl Cell<'_> {
         Ok(())
     }
 
+    /// Counts a laser frame or edge about to be delivered, and whether the daemon has a
+    /// controller session to hand it to (without one it is dropped).
+    fn count_sensor_item(&mut self) {
+        let m = &self.metrics;
+        let open = m.sessions.load(Ordering::SeqCst) > m.sessions_ended.load(Ordering::SeqCst);
+        if !open {
+            self.delivered.outside_session += 1;
+        }
+    }
+
     async fn deliver(&mut self, payload: Payload) -> Result<(), CellError> {
         match payload {
             Payload::Pose(line) => {
                 let reply = self.link_mut()?.exchange(&line).await?;
+                self.delivered.poses += 1;
                 if reply != "OK" {
                     (self.out)(format!("  pose report refused: {reply}"));
                 }
             }
             Payload::Laser(frame) => {
+                self.count_sensor_item();
                 self.pty
                     .write_all(&frame)
                     .await
                     .map_err(io_err("writing a laser frame"))?;
                 self.laser_expected += 1;
+                self.delivered.laser_frames += 1;
                 let want = self.laser_expected;
                 let m = self.metrics.clone();
                 wait_for(
@@ -493,6 +507,7 @@ impl Cell<'_> {
                 .await?;
             }
             Payload::Edge(raw) => {
+                self.count_sensor_item();
                 self.edges_tx
                     .send(raw)
                     .await
@@ -500,6 +515,7 @@ impl Cell<'_> {
                         what: "the edge pipeline (closed)".into(),
                     })?;
                 self.edges_expected += 1;
+                self.delivered.edges += 1;
                 let want = self.edges_expected;
                 let m = self.metrics.clone();
                 wait_for(
@@ -609,6 +625,7 @@ impl Cell<'_> {
                 Action::PoseNow { at } => {
                     let line = pose_line(self.ctrl_clock.read_ms(at), &self.robot.commanded(at));
                     let reply = self.request(&line, at).await?;
+                    self.delivered.poses += 1;
                     if reply != "OK" {
                         (self.out)(format!("[{at:8.3} s]   pose report refused: {reply}"));
                     }
@@ -862,6 +879,53 @@ pub async fn run(
     opts: &CellOptions,
     out: &mut (dyn FnMut(String) + Send),
 ) -> Result<Vec<ProcedureReport>, CellError> {
+    let mut reports = Vec::new();
+    drive(procedures, opts, None, out, &mut |r, _, _| reports.push(r)).await?;
+    Ok(reports)
+}
+
+/// What the cell delivered to the daemon, counted by the cell (the daemon's own counters
+/// also count what it drops for want of a session).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize)]
+pub struct Delivered {
+    /// Laser frames written to the pty, each waited for until the daemon took it.
+    pub laser_frames: u64,
+    /// Raw beam edges sent into the edge source, likewise.
+    pub edges: u64,
+    /// `P` lines answered by the daemon.
+    pub poses: u64,
+    /// Laser frames and edges delivered while the daemon had no controller session open
+    /// (it drops those).
+    pub outside_session: u64,
+    /// Procedures run so far.
+    pub procedures: u64,
+    /// The robot's time, s.
+    pub robot_time_s: f64,
+}
+
+/// A soak: runs `procedures` (prerequisites added) again and again, back to back in one
+/// virtual cell, until the robot's time passes `until_s`. `each` gets every report, as it
+/// comes, with the counts so far and the simulated robot (whose plan, kept whole, is the
+/// simulation's own growing memory); the reports are not kept. Returns the final counts.
+pub async fn soak(
+    procedures: &[Procedure],
+    opts: &CellOptions,
+    until_s: f64,
+    out: &mut (dyn FnMut(String) + Send),
+    each: &mut (dyn FnMut(ProcedureReport, &Delivered, &Robot) + Send),
+) -> Result<Delivered, CellError> {
+    drive(procedures, opts, Some(until_s), out, each).await
+}
+
+/// [`run`] once (`until_s` = `None`) or, for [`soak`], in passes until the robot's time
+/// passes `until_s`.
+async fn drive(
+    procedures: &[Procedure],
+    opts: &CellOptions,
+    until_s: Option<f64>,
+    out: &mut (dyn FnMut(String) + Send),
+    each: &mut (dyn FnMut(ProcedureReport, &Delivered, &Robot) + Send),
+) -> Result<Delivered, CellError> {
     let (truth, nominal) = opts.truth();
     let noise = opts.noise();
     let mut motion = MotionNominal::default();
@@ -965,16 +1029,29 @@ pub async fn run(
         reporting: false,
         laser_expected: 0,
         edges_expected: 0,
+        delivered: Delivered::default(),
         effector: Effector::Laser,
         realtime: opts.realtime,
         wall_start: monotonic_now(),
         out,
     };
-    let mut reports = Vec::new();
-    for p in plan(procedures) {
-        let report = cell.run_procedure(p, &seq_nominal).await?;
-        reports.push(report);
+    loop {
+        for p in plan(procedures) {
+            let report = cell.run_procedure(p, &seq_nominal).await?;
+            cell.delivered.procedures += 1;
+            cell.delivered.robot_time_s = cell.robot.now();
+            if until_s.is_some() {
+                // The robot keeps its whole plan, so it grows with robot time; a copy holds
+                // it without spare capacity, so a soak can tell its bytes from the daemon's.
+                cell.robot = cell.robot.clone();
+            }
+            each(report, &cell.delivered, &cell.robot);
+        }
+        if !until_s.is_some_and(|t| cell.robot.now() < t) {
+            break;
+        }
     }
+    let delivered = cell.delivered;
     drop(cell);
     flood_stop.store(true, Ordering::SeqCst);
     for f in flooders {
@@ -985,7 +1062,7 @@ pub async fn run(
     laser_task.abort();
     edge_task.abort();
     drop(slave);
-    Ok(reports)
+    Ok(delivered)
 }
 
 #[cfg(test)]

@@ -1,0 +1,233 @@
+//! Load, in the virtual cell: all five procedures back to back (`sim::cell::soak`, the
+//! same cell `cellcal simulate` runs) for `CELLCAL_SOAK_CELL_MINUTES` simulated minutes
+//! (default 10): laser frames at 1 kHz through a real pty during the laser procedures,
+//! poses at 50 Hz over TCP, beam-edge bursts through the edge pipeline during the U-tool
+//! loops and tips. Every run must succeed within the report's accuracy (0.05 mm,
+//! 0.05°), the daemon must take every frame and edge the cell sends (the cell waits for
+//! each; a stall fails the run) and none may arrive while no session is open, and the
+//! process's live heap (a counting allocator) and VmRSS must stay flat after the first
+//! third. The heap bound is tight enough that a leak of 1 KB per procedure fails it.
+
+use cellcal::sequence::Procedure;
+use cellcal::sim::cell::{soak, CellOptions, Delivered, ProcedureReport};
+use cellcal::sim::robot::Robot;
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::sync::atomic::{AtomicI64, Ordering};
+
+/// Counts the bytes the process holds: allocations minus frees.
+struct Counting;
+
+static LIVE_BYTES: AtomicI64 = AtomicI64::new(0);
+
+// SAFETY: every call is forwarded to `System` unchanged; only a counter is updated.
+unsafe impl GlobalAlloc for Counting {
+    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
+        let p = System.alloc(layout);
+        if !p.is_null() {
+            LIVE_BYTES.fetch_add(layout.size() as i64, Ordering::Relaxed);
+        }
+        p
+    }
+
+    unsafe fn alloc_zeroed(&self, layout: Layout) -> *mut u8 {
+        let p = System.alloc_zeroed(layout);
+        if !p.is_null() {
+            LIVE_BYTES.fetch_add(layout.size() as i64, Ordering::Relaxed);
+        }
+        p
+    }
+
+    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+        System.dealloc(ptr, layout);
+        LIVE_BYTES.fetch_sub(layout.size() as i64, Ordering::Relaxed);
+    }
+
+    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
+        let p = System.realloc(ptr, layout, new_size);
+        if !p.is_null() {
+            LIVE_BYTES.fetch_add(new_size as i64 - layout.size() as i64, Ordering::Relaxed);
+        }
+        p
+    }
+}
+
+#[global_allocator]
+static ALLOCATOR: Counting = Counting;
+
+/// The report's accuracy for every procedure: position (mm) and direction (degrees).
+const MAX_POSITION_MM: f64 = 0.05;
+const MAX_ANGLE_DEG: f64 = 0.05;
+/// Live-heap growth allowed between the end of the first third and the end. The soak
+/// runs ~25 procedures, ~16 of them after the first third: a leak of 1 KB per procedure
+/// leaves 16 KB, a leak of 1 KB per 1000 laser frames over 200 KB.
+const MAX_HEAP_GROWTH_BYTES: i64 = 8 * 1024;
+/// VmRSS growth allowed over the same stretch, percent: coarse, as the allocator keeps
+/// freed pages of the ~0.5 GB the stored records take (`Storage` keeps each object's
+/// latest record, diagnostics and all, and every session's engine gets a copy).
+const MAX_RSS_GROWTH_PERCENT: u64 = 5;
+
+fn vm_rss_kb() -> u64 {
+    std::fs::read_to_string("/proc/self/status")
+        .ok()
+        .and_then(|s| {
+            s.lines()
+                .find(|l| l.starts_with("VmRSS:"))
+                .and_then(|l| l.split_whitespace().nth(1))
+                .and_then(|v| v.parse().ok())
+        })
+        .unwrap_or(0)
+}
+
+/// Memory at the end of one pass of the five procedures (between two sessions).
+#[derive(Debug, Clone, Copy)]
+struct Mark {
+    robot_time_s: f64,
+    /// The process's live heap less the simulated robot's plan.
+    live_bytes: i64,
+    /// The simulated robot's plan (the simulation keeps it whole; it grows with time).
+    robot_bytes: i64,
+    rss_kb: u64,
+}
+
+/// The bytes the robot's plan holds: what a copy of it allocates (the cell hands over a
+/// copy already, so the two hold the same).
+fn robot_bytes(robot: &Robot) -> i64 {
+    let before = LIVE_BYTES.load(Ordering::SeqCst);
+    let copy = robot.clone();
+    let bytes = LIVE_BYTES.load(Ordering::SeqCst) - before;
+    drop(copy);
+    bytes
+}
+
+fn is_laser_procedure(name: &str) -> bool {
+    matches!(name, "laser-tool" | "three-plane" | "blisk")
+}
+
+/// Checks one run against the report's accuracy; returns its robot time if it used the
+/// laser.
+fn check(r: &ProcedureReport, n: u64) -> f64 {
+    assert!(
+        r.ok && r.reply.starts_with("OK DONE"),
+        "run {n} {}: {}",
+        r.name,
+        r.reply
+    );
+    let pos = r.position_error_mm.expect("scored");
+    assert!(pos <= MAX_POSITION_MM, "run {n} {}: {pos} mm", r.name);
+    if let Some(ang) = r.angle_error_deg {
+        assert!(ang <= MAX_ANGLE_DEG, "run {n} {}: {ang} deg", r.name);
+    }
+    if is_laser_procedure(&r.name) {
+        r.duration_s
+    } else {
+        0.0
+    }
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn soak_the_virtual_cell_for_ten_simulated_minutes() {
+    let minutes: f64 = std::env::var("CELLCAL_SOAK_CELL_MINUTES")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(10.0);
+    let until_s = minutes * 60.0;
+    // Reading the clock only to report the wall time of the soak.
+    #[allow(clippy::disallowed_methods)]
+    let wall = std::time::Instant::now();
+    let rss_start = vm_rss_kb();
+    let live_start = LIVE_BYTES.load(Ordering::SeqCst);
+    let mut marks: Vec<Mark> = Vec::with_capacity(64);
+    let mut laser_run_s = 0.0;
+    let mut worst_mm: f64 = 0.0;
+    let mut log_refusals = 0u64;
+    let mut out = |line: String| {
+        if line.contains("refused") {
+            log_refusals += 1;
+        }
+    };
+    let mut each = |r: ProcedureReport, d: &Delivered, robot: &Robot| {
+        laser_run_s += check(&r, d.procedures);
+        worst_mm = worst_mm.max(r.position_error_mm.unwrap_or(f64::NAN));
+        if r.name == "ushape-object" {
+            drop(r);
+            let robot_bytes = robot_bytes(robot);
+            marks.push(Mark {
+                robot_time_s: d.robot_time_s,
+                live_bytes: LIVE_BYTES.load(Ordering::SeqCst) - robot_bytes,
+                robot_bytes,
+                rss_kb: vm_rss_kb(),
+            });
+        }
+    };
+    let d = soak(
+        &Procedure::ALL,
+        &CellOptions::default(),
+        until_s,
+        &mut out,
+        &mut each,
+    )
+    .await
+    .expect("the virtual cell ran every procedure");
+    let wall_s = wall.elapsed().as_secs_f64();
+    assert!(
+        marks.len() >= 3,
+        "too few passes to judge memory: {marks:?}"
+    );
+    let warm = marks[marks.len() / 3];
+    let end = marks[marks.len() - 1];
+    println!(
+        "soak in the virtual cell: {:.0} simulated s in {wall_s:.0} s wall, {} procedures \
+         (all OK DONE, worst position error {worst_mm:.4} mm); delivered {} laser frames \
+         ({laser_run_s:.0} s of laser runs), {} poses, {} edges ({} frames/edges between \
+         sessions, dropped by design); refused lines in the log: {log_refusals}; \
+         VmRSS start {rss_start} kB, after the first third {} kB, end {} kB; live heap \
+         start {} B, after the first third {} B, end {} B",
+        d.robot_time_s,
+        d.procedures,
+        d.laser_frames,
+        d.poses,
+        d.edges,
+        d.outside_session,
+        warm.rss_kb,
+        end.rss_kb,
+        live_start,
+        warm.live_bytes,
+        end.live_bytes
+    );
+    for m in &marks {
+        println!(
+            "  pass ending at {:6.1} s: live heap {} B (+ robot plan {} B), VmRSS {} kB",
+            m.robot_time_s, m.live_bytes, m.robot_bytes, m.rss_kb
+        );
+    }
+    assert!(d.robot_time_s >= until_s, "{d:?}");
+    // The sensor streams on between two modules' sessions (before HELLO, after BYE); the
+    // daemon drops what comes then, by design. That may only be the frame or two in
+    // flight at each session's ends, never a stretch of a procedure.
+    assert!(
+        d.outside_session <= 2 * d.procedures,
+        "{} frames or edges with no session open",
+        d.outside_session
+    );
+    assert_eq!(log_refusals, 0, "the daemon refused a line of the cell");
+    // 1 kHz: one frame per ms of every laser procedure (its session is a little longer
+    // than START..FINISH).
+    assert!(
+        d.laser_frames as f64 >= 1000.0 * laser_run_s,
+        "{} frames in {laser_run_s} s of laser runs",
+        d.laser_frames
+    );
+    assert!(d.edges > 0 && d.poses > 0, "{d:?}");
+    assert!(
+        end.live_bytes - warm.live_bytes < MAX_HEAP_GROWTH_BYTES,
+        "live heap grew from {} B to {} B",
+        warm.live_bytes,
+        end.live_bytes
+    );
+    assert!(
+        end.rss_kb < warm.rss_kb + warm.rss_kb * MAX_RSS_GROWTH_PERCENT / 100,
+        "VmRSS grew from {} kB to {} kB",
+        warm.rss_kb,
+        end.rss_kb
+    );
+}
