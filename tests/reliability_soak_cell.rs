@@ -4,9 +4,12 @@
 //! poses at 50 Hz over TCP, beam-edge bursts through the edge pipeline during the U-tool
 //! loops and tips. Every run must succeed within the report's accuracy (0.05 mm,
 //! 0.05°), the daemon must take every frame and edge the cell sends (the cell waits for
-//! each; a stall fails the run) and none may arrive while no session is open, and the
-//! process's live heap (a counting allocator) and VmRSS must stay flat after the first
-//! third. The heap bound is tight enough that a leak of 1 KB per procedure fails it.
+//! each; a stall fails the run), none but the frame or two in flight at a session's ends
+//! may arrive while no session is open, and memory must stay flat after the first third:
+//! the process's live heap (a counting allocator, less the simulated robot's plan, which
+//! the simulation keeps whole) by the median per run, tight enough that a leak of 1 KB
+//! per procedure or per 1000 samples fails it, and in all; VmRSS (after `malloc_trim`)
+//! within 5 %.
 
 use cellcal::sequence::Procedure;
 use cellcal::sim::cell::{soak, CellOptions, Delivered, ProcedureReport};
@@ -24,7 +27,7 @@ unsafe impl GlobalAlloc for Counting {
     unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
         let p = System.alloc(layout);
         if !p.is_null() {
-            LIVE_BYTES.fetch_add(layout.size() as i64, Ordering::Relaxed);
+            count(layout.size() as i64);
         }
         p
     }
@@ -32,20 +35,20 @@ unsafe impl GlobalAlloc for Counting {
     unsafe fn alloc_zeroed(&self, layout: Layout) -> *mut u8 {
         let p = System.alloc_zeroed(layout);
         if !p.is_null() {
-            LIVE_BYTES.fetch_add(layout.size() as i64, Ordering::Relaxed);
+            count(layout.size() as i64);
         }
         p
     }
 
     unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
         System.dealloc(ptr, layout);
-        LIVE_BYTES.fetch_sub(layout.size() as i64, Ordering::Relaxed);
+        count(-(layout.size() as i64));
     }
 
     unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
         let p = System.realloc(ptr, layout, new_size);
         if !p.is_null() {
-            LIVE_BYTES.fetch_add(new_size as i64 - layout.size() as i64, Ordering::Relaxed);
+            count(new_size as i64 - layout.size() as i64);
         }
         p
     }
@@ -57,16 +60,28 @@ static ALLOCATOR: Counting = Counting;
 /// The report's accuracy for every procedure: position (mm) and direction (degrees).
 const MAX_POSITION_MM: f64 = 0.05;
 const MAX_ANGLE_DEG: f64 = 0.05;
-/// Live-heap growth allowed between the end of the first third and the end. The soak
-/// runs ~25 procedures, ~16 of them after the first third: a leak of 1 KB per procedure
-/// leaves 16 KB, a leak of 1 KB per 1000 laser frames over 200 KB.
-const MAX_HEAP_GROWTH_BYTES: i64 = 8 * 1024;
+/// After the warm-up, the median change of the live heap over one procedure, bytes. The
+/// stored records vary in size from run to run (the laser-tool's by up to ~80 KB), but
+/// the U-tool runs' by a few hundred bytes, and the median of ~15 runs sits near 0; a
+/// leak of 1 KB per procedure moves every run by 1 KB, and one of 1 KB per 1000 samples
+/// moves every run by 1 KB or more (a U-tool run takes ~1700 poses and edges, a laser
+/// run tens of thousands of frames).
+const MAX_MEDIAN_GROWTH_PER_RUN_BYTES: i64 = 768;
+/// After the warm-up, the growth of the live heap from the end of the first third to the
+/// end, bytes (a leak of 1 KB per 1000 samples leaves ~250 KB).
+const MAX_HEAP_GROWTH_BYTES: i64 = 192 * 1024;
 /// VmRSS growth allowed over the same stretch, percent: coarse, as the allocator keeps
-/// freed pages of the ~0.5 GB the stored records take (`Storage` keeps each object's
-/// latest record, diagnostics and all, and every session's engine gets a copy).
+/// pages of the ~120 MB the stored records take (`Storage` keeps each object's latest
+/// record, diagnostics and all, and every session's engine gets a copy).
 const MAX_RSS_GROWTH_PERCENT: u64 = 5;
 
+/// VmRSS after handing the allocator's free pages back to the kernel (`malloc_trim`):
+/// what the process holds, not what glibc's arenas keep for later.
 fn vm_rss_kb() -> u64 {
+    // SAFETY: malloc_trim only releases free memory of the allocator's arenas.
+    unsafe {
+        libc::malloc_trim(0);
+    }
     std::fs::read_to_string("/proc/self/status")
         .ok()
         .and_then(|s| {
@@ -78,9 +93,10 @@ fn vm_rss_kb() -> u64 {
         .unwrap_or(0)
 }
 
-/// Memory at the end of one pass of the five procedures (between two sessions).
+/// Memory after one procedure, once the daemon has freed its session.
 #[derive(Debug, Clone, Copy)]
 struct Mark {
+    procedure: &'static str,
     robot_time_s: f64,
     /// The process's live heap less the simulated robot's plan.
     live_bytes: i64,
@@ -89,12 +105,28 @@ struct Mark {
     rss_kb: u64,
 }
 
-/// The bytes the robot's plan holds: what a copy of it allocates (the cell hands over a
-/// copy already, so the two hold the same).
+fn median(mut v: Vec<i64>) -> i64 {
+    v.sort_unstable();
+    v.get(v.len() / 2).copied().unwrap_or(0)
+}
+
+thread_local! {
+    /// Bytes allocated minus freed by this thread (other threads' frees do not blur it).
+    static THREAD_BYTES: std::cell::Cell<i64> = const { std::cell::Cell::new(0) };
+}
+
+fn count(delta: i64) {
+    LIVE_BYTES.fetch_add(delta, Ordering::Relaxed);
+    // The thread-local may be gone while a thread exits; the global count goes on.
+    let _ = THREAD_BYTES.try_with(|b| b.set(b.get() + delta));
+}
+
+/// The bytes the robot's plan holds: what a copy of it allocates on this thread (the cell
+/// hands over a copy already, so the two hold the same).
 fn robot_bytes(robot: &Robot) -> i64 {
-    let before = LIVE_BYTES.load(Ordering::SeqCst);
+    let before = THREAD_BYTES.with(|b| b.get());
     let copy = robot.clone();
-    let bytes = LIVE_BYTES.load(Ordering::SeqCst) - before;
+    let bytes = THREAD_BYTES.with(|b| b.get()) - before;
     drop(copy);
     bytes
 }
@@ -136,7 +168,7 @@ async fn soak_the_virtual_cell_for_ten_simulated_minutes() {
     let wall = std::time::Instant::now();
     let rss_start = vm_rss_kb();
     let live_start = LIVE_BYTES.load(Ordering::SeqCst);
-    let mut marks: Vec<Mark> = Vec::with_capacity(64);
+    let mut marks: Vec<Mark> = Vec::with_capacity(256);
     let mut laser_run_s = 0.0;
     let mut worst_mm: f64 = 0.0;
     let mut log_refusals = 0u64;
@@ -148,16 +180,21 @@ async fn soak_the_virtual_cell_for_ten_simulated_minutes() {
     let mut each = |r: ProcedureReport, d: &Delivered, robot: &Robot| {
         laser_run_s += check(&r, d.procedures);
         worst_mm = worst_mm.max(r.position_error_mm.unwrap_or(f64::NAN));
-        if r.name == "ushape-object" {
-            drop(r);
-            let robot_bytes = robot_bytes(robot);
-            marks.push(Mark {
-                robot_time_s: d.robot_time_s,
-                live_bytes: LIVE_BYTES.load(Ordering::SeqCst) - robot_bytes,
-                robot_bytes,
-                rss_kb: vm_rss_kb(),
-            });
-        }
+        let procedure = Procedure::ALL
+            .iter()
+            .map(|p| p.as_str())
+            .find(|n| *n == r.name)
+            .unwrap_or("?");
+        drop(r);
+        let robot_bytes = robot_bytes(robot);
+        assert!(marks.len() < marks.capacity(), "more runs than marks");
+        marks.push(Mark {
+            procedure,
+            robot_time_s: d.robot_time_s,
+            live_bytes: LIVE_BYTES.load(Ordering::SeqCst) - robot_bytes,
+            robot_bytes,
+            rss_kb: vm_rss_kb(),
+        });
     };
     let d = soak(
         &Procedure::ALL,
@@ -169,35 +206,48 @@ async fn soak_the_virtual_cell_for_ten_simulated_minutes() {
     .await
     .expect("the virtual cell ran every procedure");
     let wall_s = wall.elapsed().as_secs_f64();
-    assert!(
-        marks.len() >= 3,
-        "too few passes to judge memory: {marks:?}"
-    );
-    let warm = marks[marks.len() / 3];
-    let end = marks[marks.len() - 1];
+    // Warm-up: the first third, to the end of the pass it ends in (every object has its
+    // stored record by then, every ring its full size).
+    let warm_at = marks
+        .iter()
+        .position(|m| m.robot_time_s >= until_s / 3.0 && m.procedure == "ushape-object")
+        .expect("a pass ends after the first third");
+    let (warm, end) = (marks[warm_at], marks[marks.len() - 1]);
+    let per_run: Vec<i64> = marks[warm_at..]
+        .windows(2)
+        .map(|w| w[1].live_bytes - w[0].live_bytes)
+        .collect();
+    let median_per_run = median(per_run.clone());
     println!(
         "soak in the virtual cell: {:.0} simulated s in {wall_s:.0} s wall, {} procedures \
          (all OK DONE, worst position error {worst_mm:.4} mm); delivered {} laser frames \
          ({laser_run_s:.0} s of laser runs), {} poses, {} edges ({} frames/edges between \
          sessions, dropped by design); refused lines in the log: {log_refusals}; \
-         VmRSS start {rss_start} kB, after the first third {} kB, end {} kB; live heap \
-         start {} B, after the first third {} B, end {} B",
+         VmRSS start {rss_start} kB, after warm-up ({:.0} s) {} kB, end {} kB; live heap \
+         start {live_start} B, after warm-up {} B, end {} B; median change per run after \
+         warm-up {median_per_run:+} B over {} runs",
         d.robot_time_s,
         d.procedures,
         d.laser_frames,
         d.poses,
         d.edges,
         d.outside_session,
+        warm.robot_time_s,
         warm.rss_kb,
         end.rss_kb,
-        live_start,
         warm.live_bytes,
-        end.live_bytes
+        end.live_bytes,
+        per_run.len(),
     );
-    for m in &marks {
+    for (m, prev) in marks.iter().skip(1).zip(&marks) {
         println!(
-            "  pass ending at {:6.1} s: live heap {} B (+ robot plan {} B), VmRSS {} kB",
-            m.robot_time_s, m.live_bytes, m.robot_bytes, m.rss_kb
+            "  {:6.1} s {:13}: live heap {} B ({:+} B), robot plan {} B, VmRSS {} kB",
+            m.robot_time_s,
+            m.procedure,
+            m.live_bytes,
+            m.live_bytes - prev.live_bytes,
+            m.robot_bytes,
+            m.rss_kb
         );
     }
     assert!(d.robot_time_s >= until_s, "{d:?}");
@@ -218,6 +268,14 @@ async fn soak_the_virtual_cell_for_ten_simulated_minutes() {
         d.laser_frames
     );
     assert!(d.edges > 0 && d.poses > 0, "{d:?}");
+    assert!(
+        per_run.len() >= 5,
+        "too few runs after the warm-up: {per_run:?}"
+    );
+    assert!(
+        median_per_run < MAX_MEDIAN_GROWTH_PER_RUN_BYTES,
+        "the live heap grows by {median_per_run} B per run (median of {per_run:?})"
+    );
     assert!(
         end.live_bytes - warm.live_bytes < MAX_HEAP_GROWTH_BYTES,
         "live heap grew from {} B to {} B",

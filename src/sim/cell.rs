@@ -1041,6 +1041,13 @@ async fn drive(
             cell.delivered.procedures += 1;
             cell.delivered.robot_time_s = cell.robot.now();
             if until_s.is_some() {
+                // The soak measures memory between two sessions: let the daemon free this one.
+                let m = cell.metrics.clone();
+                wait_for(
+                    || m.sessions_ended.load(Ordering::SeqCst) >= m.sessions.load(Ordering::SeqCst),
+                    "the daemon to free the session",
+                )
+                .await?;
                 // The robot keeps its whole plan, so it grows with robot time; a copy holds
                 // it without spare capacity, so a soak can tell its bytes from the daemon's.
                 cell.robot = cell.robot.clone();
