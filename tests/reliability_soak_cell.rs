@@ -9,7 +9,7 @@
 //! the process's live heap (a counting allocator, less the simulated robot's plan, which
 //! the simulation keeps whole) by the median per run, tight enough that a leak of 1 KB
 //! per procedure or per 1000 samples fails it, and in all; VmRSS (after `malloc_trim`)
-//! within 5 %.
+//! within 15 % (coarse: allocator fragmentation).
 
 use cellcal::sequence::Procedure;
 use cellcal::sim::cell::{soak, CellOptions, Delivered, ProcedureReport};
@@ -70,10 +70,12 @@ const MAX_MEDIAN_GROWTH_PER_RUN_BYTES: i64 = 768;
 /// After the warm-up, the growth of the live heap from the end of the first third to the
 /// end, bytes (a leak of 1 KB per 1000 samples leaves ~250 KB).
 const MAX_HEAP_GROWTH_BYTES: i64 = 192 * 1024;
-/// VmRSS growth allowed over the same stretch, percent: coarse, as the allocator keeps
-/// pages of the ~120 MB the stored records take (`Storage` keeps each object's latest
-/// record, diagnostics and all, and every session's engine gets a copy).
-const MAX_RSS_GROWTH_PERCENT: u64 = 5;
+/// VmRSS growth allowed over the same stretch, percent. Coarse: the ~120 MB the stored
+/// records take (`Storage` keeps each object's latest record, diagnostics and all, and
+/// every session's engine gets a copy) are freed and rebuilt in small blocks every run,
+/// and glibc's arenas fragment under that; with the live heap flat to the byte, VmRSS
+/// still moved by 1–8 % between runs on a loaded machine. The leak check is the heap's.
+const MAX_RSS_GROWTH_PERCENT: u64 = 15;
 
 /// VmRSS after handing the allocator's free pages back to the kernel (`malloc_trim`):
 /// what the process holds, not what glibc's arenas keep for later.
