@@ -500,8 +500,13 @@ impl Cell<'_> {
                 self.delivered.laser_frames += 1;
                 let want = self.laser_expected;
                 let m = self.metrics.clone();
+                // Taken: consumed by the session, or dropped for want of one.
                 wait_for(
-                    move || m.laser_readings.load(Ordering::SeqCst) >= want,
+                    move || {
+                        m.laser_readings.load(Ordering::SeqCst)
+                            + m.laser_dropped_no_session.load(Ordering::SeqCst)
+                            >= want
+                    },
                     "a laser reading",
                 )
                 .await?;
@@ -519,7 +524,11 @@ impl Cell<'_> {
                 let want = self.edges_expected;
                 let m = self.metrics.clone();
                 wait_for(
-                    move || m.edges.load(Ordering::SeqCst) >= want,
+                    move || {
+                        m.edges.load(Ordering::SeqCst)
+                            + m.edges_dropped_no_session.load(Ordering::SeqCst)
+                            >= want
+                    },
                     "a beam edge",
                 )
                 .await?;
