@@ -53,3 +53,15 @@ pub struct CalibrationRecord {
     #[serde(default)]
     pub drift_flagged: bool,
 }
+
+impl CalibrationRecord {
+    /// The record as later runs and the drift check use it: everything but `inputs`, which
+    /// only the saved file keeps (a laser-tool run's inputs are tens of MB as JSON values,
+    /// and the daemon holds the latest record of every object for its whole life).
+    pub fn without_inputs(self) -> Self {
+        Self {
+            inputs: serde_json::Value::Null,
+            ..self
+        }
+    }
+}

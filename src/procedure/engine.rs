@@ -191,7 +191,7 @@ impl Engine {
             return false;
         };
         self.finished = Some(u.finished);
-        self.known.push(u.record);
+        self.known.push(u.record.without_inputs());
         true
     }
 

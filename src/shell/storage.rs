@@ -238,7 +238,7 @@ impl Storage {
                 continue;
             }
             if let Some(r) = load_object(&entry.path()) {
-                latest.insert(name, r);
+                latest.insert(name, r.without_inputs());
             }
         }
         tracing::info!(root = %root.display(), objects = latest.len(), "results loaded");
@@ -283,7 +283,8 @@ impl Storage {
             drift_mm: record.drift_mm,
             drift_flagged: record.drift_flagged,
         };
-        self.latest.insert(record.object.clone(), record);
+        self.latest
+            .insert(record.object.clone(), record.without_inputs());
         self.prune(&dir);
         Ok(saved)
     }
@@ -409,6 +410,22 @@ mod tests {
         assert_eq!(latest.run_id, 2);
         assert!(latest.drift_flagged);
         assert_eq!(history_files(&dir.path().join("results/laser")).len(), 2);
+    }
+
+    #[test]
+    fn inputs_stay_on_disk_and_out_of_memory() {
+        let dir = tempfile::tempdir().unwrap();
+        let mut s = Storage::open(dir.path(), cfg()).unwrap();
+        let mut rec = record("laser", 1, "[1,2,3]");
+        rec.inputs = serde_json::json!([{"t": 1, "reading": 85.0}]);
+        let saved = s.save(rec.clone()).unwrap();
+        let on_disk: CalibrationRecord =
+            serde_json::from_slice(&fs::read(&saved.path).unwrap()).unwrap();
+        assert_eq!(on_disk.inputs, rec.inputs);
+        assert!(s.latest("laser").unwrap().inputs.is_null());
+        let reopened = Storage::open(dir.path(), cfg()).unwrap();
+        assert!(reopened.latest("laser").unwrap().inputs.is_null());
+        assert_eq!(reopened.latest("laser").unwrap().literals, rec.literals);
     }
 
     #[test]
