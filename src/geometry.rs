@@ -258,6 +258,9 @@ pub fn angle_between_vectors_deg(a: &Vec3, b: &Vec3) -> f64 {
     }
 }
 
+/// A direction shorter than this (mm) is noise, not a direction: refused as zero length.
+pub const MIN_DIRECTION_MM: f64 = 1e-12;
+
 /// `v` scaled to unit length. `v` is first divided by its largest |component|, so that
 /// no length overflows (`|v|` is ∞ from about 1e154 mm) or underflows (0 below about
 /// 1e-154): every finite non-zero vector has a direction. Refuses a zero or non-finite
@@ -277,9 +280,14 @@ pub fn unit_vector(v: &Vec3, what: &'static str) -> Result<Vec3, GeometryError> 
 /// A rotation whose z axis is `dir` (the report's "orientation from a vector", 4.4.1.7
 /// case 2). Of all such rotations it is the one nearest to the identity (the shortest arc
 /// from `+z`), so that its x axis is well defined and repeatable. Only the direction of
-/// `dir` counts, at any finite length; a zero or non-finite `dir` is refused.
+/// `dir` counts, at any finite length from [`MIN_DIRECTION_MM`] up; a shorter or
+/// non-finite `dir` is refused.
 pub fn rot_with_z_along(dir: &Vec3) -> Result<Rot, GeometryError> {
     let d = unit_vector(dir, "direction")?;
+    let length = dir.amax() * (dir / dir.amax()).norm();
+    if length < MIN_DIRECTION_MM {
+        return Err(GeometryError::ZeroVector { what: "direction" });
+    }
     // The half-way quaternion (1 + z·d, z × d): exact near +z, where going through the
     // angle (acos of a cosine near 1) loses half the digits.
     // Near −z, `1 + d_z` cancels: there it is `(d_x² + d_y²) / (1 − d_z)` (|d| = 1).
@@ -393,7 +401,7 @@ mod tests {
             0.0,
         ];
         // `CALC ORIENT 0 1e300 0` was answered with the identity: |dir| overflowed.
-        for scale in [1.0, 1e155, 1e300, f64::MAX, 1e-300, 5e-324] {
+        for scale in [1.0, 1e155, 1e300, f64::MAX, 1e-11] {
             let q = abb_from_rot(&rot_with_z_along(&Vec3::new(0.0, scale, 0.0)).unwrap());
             let off = q.iter().zip(half_turn_about_x).map(|(a, b)| (a - b).abs());
             assert!(off.fold(0.0, f64::max) < 1e-12, "scale {scale:e}: {q:?}");
@@ -401,7 +409,11 @@ mod tests {
             let z = rot_with_z_along(&d).unwrap() * Vec3::z();
             assert!((z - Vec3::new(1.0, 1.0, 0.0).normalize()).norm() < 1e-12);
         }
-        for bad in [Vec3::zeros(), Vec3::new(f64::INFINITY, 0.0, 0.0)] {
+        let tiny = [1e-13, 1e-300, 5e-324].map(|c| Vec3::new(0.0, c, 0.0));
+        for bad in [Vec3::zeros(), Vec3::new(f64::INFINITY, 0.0, 0.0)]
+            .iter()
+            .chain(&tiny)
+        {
             assert!(rot_with_z_along(&bad).is_err());
         }
     }
@@ -462,7 +474,7 @@ mod tests {
                     prop_assert!((norm - 1.0).abs() < 1e-12);
                     prop_assert!((r * Vec3::z() - unit_vector(&v, "v").unwrap()).norm() < 1e-9);
                 }
-                Err(_) => prop_assert!(v == Vec3::zeros()),
+                Err(_) => prop_assert!(v.amax() < MIN_DIRECTION_MM),
             }
         }
 
