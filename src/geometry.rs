@@ -414,7 +414,7 @@ mod tests {
             .iter()
             .chain(&tiny)
         {
-            assert!(rot_with_z_along(&bad).is_err());
+            assert!(rot_with_z_along(bad).is_err());
         }
     }
 
