@@ -153,5 +153,6 @@ pub fn result_json(r: &FourPointResult, lines: &[usize]) -> serde_json::Value {
         "outlier_line": r.outlier.and_then(|i| lines.get(i).copied()),
         "iterations": r.iterations,
         "variance_factor": r.variance_factor,
+        "fallback": r.fallback.map(|f| f.to_string()),
     })
 }

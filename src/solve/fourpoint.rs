@@ -19,6 +19,16 @@
 //!   With ≥ 5 poses it also tests each pose (studentised deleted residual) and drops a
 //!   single outlier instead of averaging it in.
 //!
+//! The weighting is only as good as the noise model. With σ = 0 each residual's covariance
+//! is rank 2 (nothing moves the tip along its own lever), so the position variance is
+//! floored ([`POSITION_FLOOR_MM`], [`POSITION_FLOOR_OF_LEVER`]). When Gauss–Newton does
+//! not settle, when χ²/dof shows the data scatter far more than the model allows
+//! ([`FourPointConfig::max_variance_factor`]), or when the weighted TCP lies implausibly
+//! far from the plain least-squares one ([`FourPointConfig::max_shift_sigma`]), [`solve`]
+//! returns the one-step answer instead, marked [`Method::OneStep`] with the [`Fallback`]
+//! that says why: the one-step estimate needs no noise model and its σ comes from the
+//! residuals, so it stays honest when the stated σ are wrong.
+//!
 //! Every result carries the per-pose tip distances (eq. 16), their mean (17) and maximum
 //! (18), a covariance and the observability figure, the eigenvalues of `I − R̄ᵀR̄`.
 //! Input whose orientations cannot determine the TCP is refused, naming the direction.
@@ -59,11 +69,21 @@ pub struct FourPointConfig {
     pub max_iterations: usize,
     /// How orientation noise enters (see [`OrientationNoise`]).
     pub orientation_noise: OrientationNoise,
+    /// The largest χ²/dof of the weighted fit still taken as consistent with the noise
+    /// model; above it [`solve`] falls back to one-step ([`Fallback::NoiseModelRejected`]).
+    pub max_variance_factor: f64,
+    /// The largest distance of the weighted TCP from the one-step TCP, in the one-step's
+    /// own a-posteriori σ (Mahalanobis, 3 dof); above it [`solve`] falls back to one-step
+    /// ([`Fallback::FarFromLeastSquares`]).
+    pub max_shift_sigma: f64,
 }
 
 impl Default for FourPointConfig {
     /// σ = 0.05 mm and σθ = 0.01° (a taught four-point set on an IRB 1600), outliers at 5σ,
     /// observability ≥ 1e-3 (about 2° of spread), 50 iterations, isotropic orientation noise.
+    /// Fallback to one-step above χ²/dof = 25 (scatter 5× the stated σ; with 4 poses a
+    /// correct model exceeds it with probability ~1e-29) or 10σ from the one-step TCP (a
+    /// correct model at σ = 0 exceeded 8.5σ in none of 2000 Table 5 trials).
     fn default() -> Self {
         Self {
             sigma_position_mm: 0.05,
@@ -72,6 +92,63 @@ impl Default for FourPointConfig {
             min_observability: 1e-3,
             max_iterations: 50,
             orientation_noise: OrientationNoise::Isotropic,
+            max_variance_factor: 25.0,
+            max_shift_sigma: 10.0,
+        }
+    }
+}
+
+/// Why [`solve`] returned the one-step answer instead of the weighted one.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Fallback {
+    /// Gauss–Newton did not settle within the iteration limit.
+    NotConverged {
+        /// Iterations run.
+        iterations: usize,
+        /// The last TCP step, mm.
+        last_step_mm: f64,
+    },
+    /// The weighted residuals are far larger than the noise model allows.
+    NoiseModelRejected {
+        /// χ²/dof of the weighted fit.
+        variance_factor: f64,
+        /// The configured maximum.
+        max: f64,
+    },
+    /// The weighted TCP is far from the one-step TCP, measured in the one-step's σ.
+    FarFromLeastSquares {
+        /// Mahalanobis distance of the weighted TCP from the one-step TCP.
+        shift_sigma: f64,
+        /// The configured maximum.
+        max: f64,
+    },
+}
+
+impl std::fmt::Display for Fallback {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Fallback::NotConverged {
+                iterations,
+                last_step_mm,
+            } => write!(
+                f,
+                "weighted refinement did not converge in {iterations} iterations \
+                 (last step {last_step_mm:.3e} mm)"
+            ),
+            Fallback::NoiseModelRejected {
+                variance_factor,
+                max,
+            } => write!(
+                f,
+                "weighted residuals give chi-square/dof {variance_factor:.3e} > {max}: the \
+                 poses scatter {:.1}x more than the stated noise model allows",
+                variance_factor.max(0.0).sqrt()
+            ),
+            Fallback::FarFromLeastSquares { shift_sigma, max } => write!(
+                f,
+                "the weighted TCP is {shift_sigma:.1} sigma from the least-squares TCP \
+                 (max {max}): the noise model does not fit these poses"
+            ),
         }
     }
 }
@@ -134,6 +211,9 @@ pub struct FourPointResult {
     /// How the covariance was scaled: true when it is the a-posteriori one (noise model
     /// shape × observed variance factor, or the residual variance for the linear methods).
     pub covariance_from_residuals: bool,
+    /// Set when [`solve`] was asked for the weighted estimate but returned the one-step
+    /// one (`method` is then [`Method::OneStep`]): why.
+    pub fallback: Option<Fallback>,
 }
 
 /// Why a four-point set cannot be solved.
@@ -186,14 +266,6 @@ pub enum FourPointError {
         /// Where it happened.
         stage: &'static str,
     },
-    /// Gauss–Newton did not settle within the iteration limit.
-    #[error("four-point: weighted refinement did not converge in {iterations} iterations (last step {last_step_mm:.3e} mm)")]
-    NotConverged {
-        /// Iterations run.
-        iterations: usize,
-        /// The last TCP step, mm.
-        last_step_mm: f64,
-    },
 }
 
 /// Poses the method needs at least.
@@ -206,26 +278,79 @@ const CONVERGENCE_MM: f64 = 1e-9;
 /// With near-exact directions (no position noise) the re-weighting cycles at ~1e-7 mm;
 /// a step of 1e-4σ is far below anything the answer can resolve.
 const CONVERGENCE_OF_SIGMA: f64 = 1e-4;
+/// The smallest flange position σ the weights assume, mm: the rounding of a RAPID `pos`
+/// (3 decimals), `0.001/√12`. Without it σ = 0 makes each residual's covariance rank 2
+/// and the weights singular.
+pub const POSITION_FLOOR_MM: f64 = 2.886_751_345_948_129e-4;
+/// The position σ is also at least this fraction of a pose's tip motion `σθ·|R t|`, so
+/// that no direction is trusted more than 1000× another.
+pub const POSITION_FLOOR_OF_LEVER: f64 = 1e-3;
 
 /// The weighted estimator: one-step least squares, then Gauss–Newton under `cfg`'s noise
 /// model, then (n ≥ 5) outlier rejection. With `sigma_orientation_deg == 0` the weights
-/// are constant and the answer equals [`solve_one_step`]'s.
+/// are constant and the answer equals [`solve_one_step`]'s. When the refinement fails or
+/// the data contradict the noise model, the one-step answer over all poses is returned
+/// with [`FourPointResult::fallback`] saying why (see the module documentation).
 pub fn solve(flange: &[Pose], cfg: &FourPointConfig) -> Result<FourPointResult, FourPointError> {
     validate_config(cfg)?;
     let poses = Prepared::new(flange)?;
     let all: Vec<usize> = (0..poses.len()).collect();
     let start = linear_fit(&poses, &all, cfg.min_observability)?;
-    let fit = refine(&poses, &all, &start, cfg)?;
+    let fallback = |why: Fallback| {
+        let mut result = report(&poses, &all, &start, Method::OneStep, None)?;
+        result.fallback = Some(why);
+        Ok(result)
+    };
+    let fit = match refine(&poses, &all, &start, cfg)? {
+        Refined::Fit(fit) => fit,
+        Refined::NotConverged(why) => return fallback(why),
+    };
     let outlier = if poses.len() >= MIN_POSES_FOR_OUTLIER {
         find_outlier(&poses, &fit, cfg)?
     } else {
         None
     };
-    let Some((bad, fit)) = outlier else {
-        return Ok(report(&poses, &all, &fit, Method::Refined, None));
+    let (used, start_used, fit, bad) = match outlier {
+        Some(o) => {
+            let used: Vec<usize> = all.iter().copied().filter(|i| *i != o.pose).collect();
+            (used, o.start, o.fit, Some(o.pose))
+        }
+        None => (all.clone(), start.clone(), fit, None),
     };
-    let used: Vec<usize> = all.into_iter().filter(|i| *i != bad).collect();
-    Ok(report(&poses, &used, &fit, Method::Refined, Some(bad)))
+    if let Some(why) = model_misfit(&fit, &start_used, cfg) {
+        return fallback(why);
+    }
+    report(&poses, &used, &fit, Method::Refined, bad)
+}
+
+/// Whether a converged weighted fit contradicts its noise model: χ²/dof above
+/// `max_variance_factor`, or a TCP more than `max_shift_sigma` from the one-step `start`
+/// over the same poses. With σθ = 0 the weights are constant and the two fits coincide.
+fn model_misfit(fit: &Fit, start: &Fit, cfg: &FourPointConfig) -> Option<Fallback> {
+    if cfg.sigma_orientation_deg == 0.0 {
+        return None;
+    }
+    if fit.variance_factor > cfg.max_variance_factor {
+        return Some(Fallback::NoiseModelRejected {
+            variance_factor: fit.variance_factor,
+            max: cfg.max_variance_factor,
+        });
+    }
+    let shift_sigma = shift_in_sigma(&(fit.tcp - start.tcp), start);
+    (shift_sigma > cfg.max_shift_sigma).then_some(Fallback::FarFromLeastSquares {
+        shift_sigma,
+        max: cfg.max_shift_sigma,
+    })
+}
+
+/// `sqrt(dᵀ C⁻¹ d)` with `C` the one-step TCP covariance plus the recording floor
+/// [`POSITION_FLOOR_MM`]² (exact data would otherwise give C = 0).
+fn shift_in_sigma(d: &Vec3, start: &Fit) -> f64 {
+    let cov: Mat3 = start.covariance.fixed_view::<3, 3>(0, 0).into_owned()
+        + Mat3::identity() * POSITION_FLOOR_MM.powi(2);
+    cov.cholesky()
+        .map(|ch| d.dot(&ch.solve(d)).max(0.0).sqrt())
+        .unwrap_or(f64::INFINITY)
 }
 
 /// Plain least squares, fixed point unknown: `[R_i | −I] [t; f] = −p_i`, solved in closed
@@ -234,7 +359,7 @@ pub fn solve_one_step(flange: &[Pose]) -> Result<FourPointResult, FourPointError
     let poses = Prepared::new(flange)?;
     let all: Vec<usize> = (0..poses.len()).collect();
     let fit = linear_fit(&poses, &all, FourPointConfig::default().min_observability)?;
-    Ok(report(&poses, &all, &fit, Method::OneStep, None))
+    report(&poses, &all, &fit, Method::OneStep, None)
 }
 
 /// The report's equation 8: stack `(R_i − R_j) t = p_j − p_i` for all `i < j` and solve by
@@ -267,7 +392,7 @@ pub fn solve_pairwise(flange: &[Pose]) -> Result<FourPointResult, FourPointError
         })?;
     let tcp = Vec3::new(x[0], x[1], x[2]);
     let fit = linear_fit_from_tcp(&poses, &all, tcp, eigen);
-    Ok(report(&poses, &all, &fit, Method::Pairwise, None))
+    report(&poses, &all, &fit, Method::Pairwise, None)
 }
 
 /// The Fisher information of `(t, f)` (6×6, t first) for poses `flange` with true TCP
@@ -326,7 +451,7 @@ pub fn position_noise_covariance(
 }
 
 fn validate_config(cfg: &FourPointConfig) -> Result<(), FourPointError> {
-    let checks: [(&'static str, f64, bool, &'static str); 4] = [
+    let checks: [(&'static str, f64, bool, &'static str); 6] = [
         (
             "sigma_position_mm",
             cfg.sigma_position_mm,
@@ -350,6 +475,18 @@ fn validate_config(cfg: &FourPointConfig) -> Result<(), FourPointError> {
             cfg.min_observability,
             (0.0..1.0).contains(&cfg.min_observability),
             "a number in [0, 1)",
+        ),
+        (
+            "max_variance_factor",
+            cfg.max_variance_factor,
+            cfg.max_variance_factor > 0.0,
+            "a number > 0 (infinity disables the check)",
+        ),
+        (
+            "max_shift_sigma",
+            cfg.max_shift_sigma,
+            cfg.max_shift_sigma > 0.0,
+            "a number > 0 (infinity disables the check)",
         ),
     ];
     for (field, value, ok, reason) in checks {
@@ -581,15 +718,20 @@ fn orientation_shape(r: &Mat3, model: OrientationNoise) -> Mat3 {
 }
 
 /// The covariance of residual `R t + p − f` for a pose with rotation `r` under `cfg`.
-/// A floor of (1e-6 mm)² plus 1e-6 of the lever's angular variance keeps it invertible
+/// The position variance is floored at [`POSITION_FLOOR_MM`]² and at
+/// [`POSITION_FLOOR_OF_LEVER`]² of the lever's angular variance, which keeps it invertible
 /// when the position noise is 0 (the lever direction itself is then noise-free).
 fn residual_covariance(r: &Mat3, tcp: &Vec3, cfg: &FourPointConfig) -> Mat3 {
     let lever = r * tcp;
     let s_theta = cfg.sigma_orientation_deg.to_radians();
     let k = skew(&lever);
     let angular = k * orientation_shape(r, cfg.orientation_noise) * k.transpose() * s_theta.powi(2);
-    let floor = 1e-12 + 1e-6 * (s_theta * lever.norm()).powi(2);
-    Mat3::identity() * (cfg.sigma_position_mm.powi(2) + floor) + angular
+    let position_variance = cfg
+        .sigma_position_mm
+        .powi(2)
+        .max(POSITION_FLOOR_MM.powi(2))
+        .max((POSITION_FLOOR_OF_LEVER * s_theta * lever.norm()).powi(2));
+    Mat3::identity() * position_variance + angular
 }
 
 /// The weighted normal matrix `Σ JᵢᵀWᵢJᵢ` and right side `Σ JᵢᵀWᵢ(−pᵢ)`, `Jᵢ = [Rᵢ | −I]`,
@@ -646,13 +788,19 @@ struct Normal {
     weights: Vec<Mat3>,
 }
 
+/// What Gauss–Newton gave: a fit, or the reason it did not settle.
+enum Refined {
+    Fit(Fit),
+    NotConverged(Fallback),
+}
+
 /// Gauss–Newton (re-weighted GLS) over `used`, starting at `start`.
 fn refine(
     poses: &Prepared,
     used: &[usize],
     start: &Fit,
     cfg: &FourPointConfig,
-) -> Result<Fit, FourPointError> {
+) -> Result<Refined, FourPointError> {
     let numerical = || FourPointError::Numerical {
         stage: "weighted normal equations",
     };
@@ -677,10 +825,10 @@ fn refine(
             break (x, chol, weights);
         }
         if iterations >= cfg.max_iterations.max(1) {
-            return Err(FourPointError::NotConverged {
+            return Ok(Refined::NotConverged(Fallback::NotConverged {
                 iterations,
                 last_step_mm: step,
-            });
+            }));
         }
     };
     let fixed_point = Vec3::new(x[3], x[4], x[5]);
@@ -701,7 +849,7 @@ fn refine(
         });
     }
     let information_inverse = chol.inverse();
-    Ok(Fit {
+    Ok(Refined::Fit(Fit {
         tcp,
         fixed_point,
         covariance: information_inverse * variance_factor,
@@ -709,7 +857,7 @@ fn refine(
         iterations,
         variance_factor,
         information_inverse: Some(information_inverse),
-    })
+    }))
 }
 
 fn convergence_tolerance(inv: &Matrix6<f64>) -> f64 {
@@ -717,14 +865,21 @@ fn convergence_tolerance(inv: &Matrix6<f64>) -> f64 {
     (CONVERGENCE_OF_SIGMA * smallest.max(0.0).sqrt()).max(CONVERGENCE_MM)
 }
 
+/// A pose left out as an outlier, with the one-step and weighted fits without it.
+struct Outlier {
+    pose: usize,
+    start: Fit,
+    fit: Fit,
+}
+
 /// Tests each pose of `fit` by its studentised deleted residual. If the worst exceeds
-/// `outlier_sigma` and the fit without it is consistent (no remaining pose above it),
-/// returns that pose and the refit; otherwise `None`.
+/// `outlier_sigma` and the fit without it converges and is consistent (no remaining pose
+/// above it), returns that pose and the refit; otherwise `None`.
 fn find_outlier(
     poses: &Prepared,
     fit: &Fit,
     cfg: &FourPointConfig,
-) -> Result<Option<(usize, Fit)>, FourPointError> {
+) -> Result<Option<Outlier>, FourPointError> {
     let all: Vec<usize> = (0..poses.len()).collect();
     let scores = deleted_residuals(poses, &all, fit, cfg)?;
     let Some((worst, score)) = scores
@@ -742,12 +897,18 @@ fn find_outlier(
     let Ok(start) = linear_fit(poses, &used, cfg.min_observability) else {
         return Ok(None);
     };
-    let refit = refine(poses, &used, &start, cfg)?;
+    let Refined::Fit(refit) = refine(poses, &used, &start, cfg)? else {
+        return Ok(None);
+    };
     let rest = deleted_residuals(poses, &used, &refit, cfg)?;
     if rest.iter().any(|s| *s > cfg.outlier_sigma) {
         return Ok(None);
     }
-    Ok(Some((worst, refit)))
+    Ok(Some(Outlier {
+        pose: worst,
+        start,
+        fit: refit,
+    }))
 }
 
 /// For each pose in `used`: `sqrt(ẽᵀ (I − H)⁻¹ ẽ)` with `ẽ` the whitened residual and `H`
@@ -790,13 +951,15 @@ fn deleted_residuals(
 }
 
 /// Builds the public result: tip distances to the mean tip over `used` (eqs. 15–18).
+/// Refused as [`FourPointError::Numerical`] when any figure is not finite (input so
+/// large that its squares overflow).
 fn report(
     poses: &Prepared,
     used: &[usize],
     fit: &Fit,
     method: Method,
     outlier: Option<usize>,
-) -> FourPointResult {
+) -> Result<FourPointResult, FourPointError> {
     let tips: Vec<Vec3> = (0..poses.len())
         .map(|i| poses.rot[i] * fit.tcp + poses.pos[i])
         .collect();
@@ -808,7 +971,7 @@ fn report(
     let max_error_mm = used_errors.fold(0.0, f64::max);
     let tcp_covariance: Mat3 = fit.covariance.fixed_view::<3, 3>(0, 0).into_owned();
     let fp_cov: Mat3 = fit.covariance.fixed_view::<3, 3>(3, 3).into_owned();
-    FourPointResult {
+    let result = FourPointResult {
         tcp: fit.tcp,
         fixed_point: fit.fixed_point,
         per_pose_error_mm,
@@ -827,6 +990,31 @@ fn report(
         method,
         variance_factor: fit.variance_factor,
         covariance_from_residuals: true,
+        fallback: None,
+    };
+    if result.is_finite() {
+        Ok(result)
+    } else {
+        Err(FourPointError::Numerical { stage: "result" })
+    }
+}
+
+impl FourPointResult {
+    /// Whether every number in the result is finite.
+    pub fn is_finite(&self) -> bool {
+        let vectors = [
+            self.tcp,
+            self.fixed_point,
+            self.tcp_sigma_mm,
+            self.fixed_point_sigma_mm,
+        ];
+        vectors.iter().flat_map(|v| v.iter()).all(|v| v.is_finite())
+            && self.tcp_covariance.iter().all(|v| v.is_finite())
+            && self.observability.iter().all(|v| v.is_finite())
+            && self.per_pose_error_mm.iter().all(|v| v.is_finite())
+            && [self.mean_error_mm, self.max_error_mm, self.variance_factor]
+                .iter()
+                .all(|v| v.is_finite())
     }
 }
 
@@ -1143,27 +1331,241 @@ mod tests {
         assert!(refined < 0.5 * plain, "refined {refined} one-step {plain}");
     }
 
+    /// The report's Figure 32 (`tests/data/fig32.csv`): four real taught poses.
+    fn fig32_poses() -> Vec<Pose> {
+        const FIG32: [([f64; 3], [f64; 4]); 4] = [
+            (
+                [844.334476656, -560.669130325, 720.723438328],
+                [0.444981, 0.549618, 0.444972, -0.549465],
+            ),
+            (
+                [841.026316431, -560.698869294, 720.547168069],
+                [0.657892, 0.589725, 0.390215, -0.259103],
+            ),
+            (
+                [842.482130557, -560.692865956, 721.891574202],
+                [0.619719, 0.765393, 0.134874, -0.109227],
+            ),
+            (
+                [842.433239145, -560.666769572, 718.647521832],
+                [0.770455, 0.623973, -0.0822401, 0.101459],
+            ),
+        ];
+        FIG32
+            .iter()
+            .map(|(t, q)| Pose::from_abb(*t, *q).unwrap())
+            .collect()
+    }
+
+    const SIGMA_DEG_GRID: [f64; 7] = [0.001, 0.01, 0.05, 0.1, 0.5, 1.0, 2.0];
+
+    #[test]
+    fn fig32_without_position_noise_falls_back_to_one_step() {
+        // Figure 32's poses scatter 0.045 mm: σ = 0 contradicts them at every σθ. Before
+        // the floor and the fallback, 0.01° did not converge and 0.1° gave a TCP 1.27 mm
+        // off with χ²/dof 41 200.
+        let poses = fig32_poses();
+        let ls = solve_one_step(&poses).unwrap();
+        for model in [OrientationNoise::Isotropic, OrientationNoise::EulerZyx] {
+            for sigma_deg in SIGMA_DEG_GRID {
+                let cfg = FourPointConfig {
+                    sigma_position_mm: 0.0,
+                    sigma_orientation_deg: sigma_deg,
+                    orientation_noise: model,
+                    ..FourPointConfig::default()
+                };
+                let r = solve(&poses, &cfg).unwrap();
+                assert_eq!(r.method, Method::OneStep, "{model:?} {sigma_deg}°");
+                assert!(r.fallback.is_some());
+                assert!((r.tcp - ls.tcp).norm() < 1e-9, "{model:?} {sigma_deg}°");
+                assert_eq!(r.tcp_sigma_mm, ls.tcp_sigma_mm);
+            }
+        }
+    }
+
+    #[test]
+    fn fig32_refined_stays_near_least_squares_or_falls_back() {
+        // The one-step σ is [0.033, 0.029, 0.100] mm: a refined answer may differ from it
+        // by at most 0.25 mm (2.5σ in z); a fallback is the one-step answer itself.
+        let poses = fig32_poses();
+        let ls = solve_one_step(&poses).unwrap();
+        for model in [OrientationNoise::Isotropic, OrientationNoise::EulerZyx] {
+            for sigma_mm in [0.0, 0.001, 0.01, 0.05] {
+                for sigma_deg in SIGMA_DEG_GRID {
+                    let cfg = FourPointConfig {
+                        sigma_position_mm: sigma_mm,
+                        sigma_orientation_deg: sigma_deg,
+                        orientation_noise: model,
+                        ..FourPointConfig::default()
+                    };
+                    let r = solve(&poses, &cfg).unwrap();
+                    let shift = (r.tcp - ls.tcp).norm();
+                    let case = format!("{model:?} σ {sigma_mm} σθ {sigma_deg}: {r:?}");
+                    match r.method {
+                        Method::Refined => {
+                            assert!(shift < 0.25, "{case}");
+                            assert!(r.variance_factor <= cfg.max_variance_factor, "{case}");
+                        }
+                        Method::OneStep => assert!(shift < 1e-9 && r.fallback.is_some(), "{case}"),
+                        Method::Pairwise => panic!("{case}"),
+                    }
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn table5_without_position_noise_is_within_5_um() {
+        // Table 5 is rounded to 0.001 mm, the floor POSITION_FLOOR_MM: with σ = 0 the
+        // weighted answer stays within the issue's 0.005 mm of the truth at every σθ.
+        let poses = table5_poses();
+        for model in [OrientationNoise::Isotropic, OrientationNoise::EulerZyx] {
+            for sigma_deg in SIGMA_DEG_GRID {
+                let cfg = FourPointConfig {
+                    sigma_position_mm: 0.0,
+                    sigma_orientation_deg: sigma_deg,
+                    orientation_noise: model,
+                    ..FourPointConfig::default()
+                };
+                let r = solve(&poses, &cfg).unwrap();
+                let err = (r.tcp - Vec3::from(TABLE5_TCP)).norm();
+                assert!(err < 0.005, "{model:?} {sigma_deg}°: {r:?}");
+            }
+        }
+    }
+
+    #[test]
+    fn no_convergence_falls_back_with_the_reason() {
+        let poses = fig32_poses();
+        let cfg = FourPointConfig {
+            sigma_position_mm: 0.01,
+            sigma_orientation_deg: 0.5,
+            max_iterations: 1,
+            ..FourPointConfig::default()
+        };
+        let r = solve(&poses, &cfg).unwrap();
+        assert!(
+            matches!(
+                r.fallback,
+                Some(Fallback::NotConverged { iterations: 1, .. })
+            ),
+            "{r:?}"
+        );
+        assert_eq!(r.method, Method::OneStep);
+        assert_eq!(r.tcp, solve_one_step(&poses).unwrap().tcp);
+        assert!(r.fallback.unwrap().to_string().contains("did not converge"));
+    }
+
+    #[test]
+    fn refined_beats_one_step_at_zero_position_noise_and_rarely_falls_back() {
+        use rand::SeedableRng;
+        let tcp = Vec3::from(TABLE5_TCP);
+        let fixed = solve_one_step(&table5_poses()).unwrap().fixed_point;
+        let rots: Vec<Rot> = table5_poses().iter().map(|p| p.rot).collect();
+        let truth = poses_touching(fixed, tcp, &rots);
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
+        for sigma_deg in [0.01, 0.05, 0.1] {
+            let cfg = FourPointConfig {
+                sigma_position_mm: 0.0,
+                sigma_orientation_deg: sigma_deg,
+                orientation_noise: OrientationNoise::EulerZyx,
+                ..FourPointConfig::default()
+            };
+            let (mut refined, mut plain, mut fallbacks) = (0.0, 0.0, 0);
+            for _ in 0..200 {
+                let poses = noisy(&truth, 0.0, sigma_deg, &mut rng);
+                let r = solve(&poses, &cfg).unwrap();
+                fallbacks += r.fallback.is_some() as usize;
+                refined += (r.tcp - tcp).norm();
+                plain += (solve_one_step(&poses).unwrap().tcp - tcp).norm();
+            }
+            // A correct model falls back to one-step in ≤ 3 of 5000 (the one-step σ comes
+            // from 6 dof of residuals and is sometimes small by chance).
+            assert!(
+                fallbacks <= 2,
+                "σθ {sigma_deg}: {fallbacks} fallbacks in 200"
+            );
+            assert!(
+                refined < 0.5 * plain,
+                "σθ {sigma_deg}: {refined} vs {plain}"
+            );
+        }
+    }
+
+    #[test]
+    fn overflowing_input_is_a_numerical_error_not_a_nan_result() {
+        let mut poses = table5_poses();
+        poses[0].trans.x = 1e300;
+        for r in [
+            solve(&poses, &FourPointConfig::default()),
+            solve_one_step(&poses),
+            solve_pairwise(&poses),
+        ] {
+            assert!(matches!(r, Err(FourPointError::Numerical { .. })), "{r:?}");
+        }
+    }
+
+    /// Mostly ordinary values, some anywhere in the finite range, some at its edges.
+    fn wide_f64(ordinary: f64) -> impl Strategy<Value = f64> {
+        prop_oneof![
+            6 => -ordinary..ordinary,
+            1 => any::<f64>().prop_filter("finite", |v| v.is_finite()),
+            1 => prop_oneof![
+                Just(1e300),
+                Just(-1e300),
+                Just(f64::MAX),
+                Just(1e-300),
+                Just(-f64::MIN_POSITIVE / 8.0),
+                Just(0.0),
+            ],
+        ]
+    }
+
     fn finite_pose() -> impl Strategy<Value = Pose> {
         (
-            proptest::array::uniform3(-2000.0..2000.0f64),
-            proptest::array::uniform3(-180.0..180.0f64),
+            proptest::array::uniform3(wide_f64(2000.0)),
+            proptest::array::uniform3(wide_f64(180.0)),
         )
             .prop_map(|(t, e)| Pose::new(Vec3::from(t), rot_from_euler_zyx_deg(e[0], e[1], e[2])))
     }
 
+    fn finite_config() -> impl Strategy<Value = FourPointConfig> {
+        (wide_f64(1.0), 0.0..89.0f64).prop_map(|(s, s_deg)| FourPointConfig {
+            sigma_position_mm: s.abs(),
+            sigma_orientation_deg: if s == 0.0 { s_deg.max(0.01) } else { s_deg },
+            ..FourPointConfig::default()
+        })
+    }
+
     proptest! {
         #[test]
-        fn no_panic_on_finite_input(poses in proptest::collection::vec(finite_pose(), 0..8)) {
-            let _ = solve(&poses, &FourPointConfig::default());
-            let _ = solve_one_step(&poses);
-            let _ = solve_pairwise(&poses);
+        fn no_panic_on_finite_input(
+            poses in proptest::collection::vec(finite_pose(), 0..8),
+            cfg in finite_config(),
+        ) {
+            for r in [solve(&poses, &cfg), solve_one_step(&poses), solve_pairwise(&poses)] {
+                if let Ok(r) = r {
+                    prop_assert!(r.is_finite(), "{r:?}");
+                    prop_assert_eq!(r.per_pose_error_mm.len(), poses.len());
+                }
+            }
         }
 
         #[test]
-        fn nan_is_an_error(poses in proptest::collection::vec(finite_pose(), 3..8), which in 0usize..8, axis in 0usize..3) {
+        fn nan_is_an_error(
+            poses in proptest::collection::vec(finite_pose(), 3..8),
+            which in 0usize..8,
+            component in 0usize..7,
+        ) {
             let mut poses = poses;
             let i = which % poses.len();
-            poses[i].trans[axis] = f64::NAN;
+            if component < 3 {
+                poses[i].trans[component] = f64::NAN;
+            } else {
+                let mut q = poses[i].rot.into_inner();
+                q.coords[component - 3] = f64::NAN;
+                poses[i].rot = Rot::new_unchecked(q);
+            }
             let is_nan_error = |r: Result<FourPointResult, FourPointError>| {
                 matches!(r, Err(FourPointError::NotFinite { pose, .. }) if pose == i)
             };
