@@ -84,6 +84,12 @@ pub struct BeamsArgs {
     /// The beams' crossing in B, `x,y,z` (from the U-tool's calibration).
     #[arg(long, allow_hyphen_values = true, requires = "liftoff")]
     pub crossing: Option<String>,
+    /// 1σ per axis of `--crossing`, mm (for `tip_sigma_mm`).
+    #[arg(long, default_value_t = 0.0)]
+    pub crossing_sigma_mm: f64,
+    /// A-priori 1σ per axis of the flange position at each edge and at lift-off, mm.
+    #[arg(long, default_value_t = ushape::UshapeConfig::default().edge_sigma_mm)]
+    pub edge_sigma_mm: f64,
 }
 
 /// Runs `solve circle`.
@@ -242,6 +248,20 @@ pub fn run_beams(args: &BeamsArgs) -> Result<(), CliError> {
     if args.radius.is_some_and(|r| !(r.is_finite() && r > 0.0)) {
         return Err(CliError::Usage("--radius must be a positive number".into()));
     }
+    for (name, v) in [
+        ("--crossing-sigma-mm", args.crossing_sigma_mm),
+        ("--edge-sigma-mm", args.edge_sigma_mm),
+    ] {
+        if !(v.is_finite() && v >= 0.0) {
+            return Err(CliError::Usage(format!(
+                "{name} {v}: must be finite and >= 0"
+            )));
+        }
+    }
+    let cfg = ushape::UshapeConfig {
+        edge_sigma_mm: args.edge_sigma_mm,
+        ..ushape::UshapeConfig::default()
+    };
     let tip_inputs = match (&args.liftoff, &args.crossing) {
         (Some(l), Some(c)) => Some((parse_pose(l, "--liftoff")?, parse_vec3(c, "--crossing")?)),
         _ => None,
@@ -261,7 +281,7 @@ pub fn run_beams(args: &BeamsArgs) -> Result<(), CliError> {
     }
     let mut results = Vec::new();
     for (id, edges) in &loops {
-        let r = ushape::solve_loop(edges)
+        let r = ushape::solve_loop_with(edges, &cfg)
             .map_err(|e| CliError::Data(format!("{file}: loop {id}: {e}")))?;
         results.push((*id, r));
     }
@@ -272,6 +292,7 @@ pub fn run_beams(args: &BeamsArgs) -> Result<(), CliError> {
         "loops": results.iter().map(|(id, r)| json!({
             "loop": id,
             "crossing_flange": v3(&r.crossing_flange),
+            "crossing_sigma_mm": v3(&r.crossing_sigma_mm),
             "offset_mm": r.offset_mm,
             "beam_angle_deg": r.beam_angle_deg,
             "beam_dirs": [v3(&r.beam_dirs[0]), v3(&r.beam_dirs[1])],
@@ -280,9 +301,10 @@ pub fn run_beams(args: &BeamsArgs) -> Result<(), CliError> {
         })).collect::<Vec<_>>(),
     });
     if let [(_, first), (_, second)] = results.as_slice() {
-        let axis = ushape::rod_axis(&first.crossing_flange, &second.crossing_flange)
-            .map_err(|e| data(&file, e))?;
+        let rod = ushape::rod_axis(first, second, &cfg).map_err(|e| data(&file, e))?;
+        let axis = rod.axis;
         out["rod_axis"] = v3(&axis);
+        out["rod_axis_sigma_deg"] = json!(rod.sigma_deg);
         if let Some(radius) = args.radius {
             let mut exact = Vec::new();
             let mut eq12 = Vec::new();
@@ -298,7 +320,11 @@ pub fn run_beams(args: &BeamsArgs) -> Result<(), CliError> {
         }
     }
     if let Some((flange, crossing)) = tip_inputs {
-        out["tip_e"] = v3(&ushape::tip_eq13(&flange, &crossing));
+        let crossing_cov = crate::geometry::Mat3::identity() * args.crossing_sigma_mm.powi(2);
+        let tip = ushape::tip_eq13_with_sigma(&flange, &crossing, &crossing_cov, &cfg)
+            .map_err(|e| data(&file, e))?;
+        out["tip_e"] = v3(&tip.tip_e);
+        out["tip_sigma_mm"] = v3(&tip.sigma_mm);
     }
     print_json(&out);
     Ok(())

@@ -31,9 +31,15 @@
 //! turns a whole loop (both lines) about its centre, so the tilted loops' turns are
 //! solved for with the beams' inclinations.
 //!
+//! **Uncertainty.** Each edge's flange position has an a-priori σ per axis
+//! ([`UshapeConfig::edge_sigma_mm`]); a midpoint, the mean of two edges, has σ/√2. It is
+//! propagated linearly (numeric Jacobian of the closest-point construction) to the
+//! crossing's covariance, from the two crossings to the rod axis's rms angle, and with the
+//! lift-off pose's own noise to the tip of equation 13.
+//!
 //! Pure: no I/O, no clock.
 
-use crate::geometry::{Pose, Vec3};
+use crate::geometry::{Mat3, Pose, Vec3};
 use crate::solve::lines::{closest_points, Line3, LineError};
 
 /// One beam edge of a loop, in time order.
@@ -47,10 +53,45 @@ pub struct LoopEdge {
     pub flange: Vec3,
 }
 
-/// Midpoints closer than this (mm) cannot give a beam's direction.
+/// Midpoints closer than this (mm) cannot give a beam's direction (the default of
+/// [`UshapeConfig::min_midpoint_separation_mm`]).
 pub const MIN_MIDPOINT_SEPARATION_MM: f64 = 1.0;
-/// Beams closer than this to parallel (degrees) have no usable crossing.
+/// Beams closer than this to parallel (degrees) have no usable crossing (the default of
+/// [`UshapeConfig::min_beam_angle_deg`]).
 pub const MIN_BEAM_ANGLE_DEG: f64 = 10.0;
+
+/// The a-priori noise and the refusal limits of the U-tool solvers.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct UshapeConfig {
+    /// 1σ of the flange position at a beam edge (and at lift-off), per axis, mm.
+    pub edge_sigma_mm: f64,
+    /// 1σ of the flange orientation at lift-off, per axis, degrees (tip of equation 13).
+    pub orientation_sigma_deg: f64,
+    /// Midpoints (and two loops' crossings) closer than this, mm, are refused.
+    pub min_midpoint_separation_mm: f64,
+    /// Beams closer than this to parallel, degrees, are refused.
+    pub min_beam_angle_deg: f64,
+    /// The most tilted loop must be this far from the loop plane's normal, degrees.
+    pub min_axes_angle_deg: f64,
+    /// The smallest singular value over the largest of the tilted-loop design.
+    pub min_view_condition: f64,
+}
+
+impl Default for UshapeConfig {
+    /// The robot's repeatability 0.02 mm and 0.01° (as `robot_sigma_mm` and the
+    /// four-point default), and the limits [`MIN_MIDPOINT_SEPARATION_MM`],
+    /// [`MIN_BEAM_ANGLE_DEG`], [`MIN_AXES_ANGLE_DEG`], [`MIN_VIEW_CONDITION`].
+    fn default() -> Self {
+        Self {
+            edge_sigma_mm: 0.02,
+            orientation_sigma_deg: 0.01,
+            min_midpoint_separation_mm: MIN_MIDPOINT_SEPARATION_MM,
+            min_beam_angle_deg: MIN_BEAM_ANGLE_DEG,
+            min_axes_angle_deg: MIN_AXES_ANGLE_DEG,
+            min_view_condition: MIN_VIEW_CONDITION,
+        }
+    }
+}
 
 /// Why a loop or a derived quantity could not be computed.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -88,24 +129,32 @@ pub enum UshapeError {
         what: String,
     },
     /// The two midpoints on a beam coincide: its direction is unobservable.
-    #[error("beam {beam}: its two midpoints are {distance_mm:.3} mm apart (need ≥ {MIN_MIDPOINT_SEPARATION_MM} mm): the beam's direction is unobservable")]
+    #[error("beam {beam}: its two midpoints are {distance_mm:.3} mm apart (need ≥ {min_mm} mm): the beam's direction is unobservable")]
     MidpointsCoincide {
         /// The beam.
         beam: u8,
         /// Their distance.
         distance_mm: f64,
+        /// The configured minimum.
+        min_mm: f64,
     },
     /// The beams are (nearly) parallel.
-    #[error("the beams are {angle_deg:.2}° apart (need ≥ {MIN_BEAM_ANGLE_DEG}°): their crossing is unobservable")]
+    #[error(
+        "the beams are {angle_deg:.2}° apart (need ≥ {min_deg}°): their crossing is unobservable"
+    )]
     ParallelBeams {
         /// Their angle.
         angle_deg: f64,
+        /// The configured minimum.
+        min_deg: f64,
     },
     /// The two loops' crossings are too close to give the rod's axis.
-    #[error("the two crossings are {distance_mm:.3} mm apart (need ≥ {MIN_MIDPOINT_SEPARATION_MM} mm): the rod axis is unobservable")]
+    #[error("the two crossings are {distance_mm:.3} mm apart (need ≥ {min_mm} mm): the rod axis is unobservable")]
     CrossingsCoincide {
         /// Their distance.
         distance_mm: f64,
+        /// The configured minimum.
+        min_mm: f64,
     },
     /// A radius that is not positive.
     #[error("the rod radius must be > 0, got {radius}")]
@@ -120,19 +169,23 @@ pub enum UshapeError {
         angle_deg: f64,
     },
     /// Fewer than two tilted loops, or none tilted enough, to see the beams' inclination.
-    #[error("{views} tilted loop(s), the most tilted {angle_deg:.2}° (need two, one ≥ {MIN_AXES_ANGLE_DEG}°): the beams' inclination out of the loop plane is unobservable")]
+    #[error("{views} tilted loop(s), the most tilted {angle_deg:.2}° (need two, one ≥ {min_deg}°): the beams' inclination out of the loop plane is unobservable")]
     AxesTooClose {
         /// How many tilted loops were given.
         views: usize,
         /// The largest tilt from the loop plane's normal.
         angle_deg: f64,
+        /// The configured minimum.
+        min_deg: f64,
     },
     /// The tilts cannot tell a beam's inclination from the loops' turns (e.g. all along
     /// one beam).
-    #[error("the tilted loops cannot separate the beams' inclinations from their turns (condition {condition:.4}, need ≥ {MIN_VIEW_CONDITION}): tilt the rod across both beams")]
+    #[error("the tilted loops cannot separate the beams' inclinations from their turns (condition {condition:.4}, need ≥ {min}): tilt the rod across both beams")]
     TiltAlongBeam {
         /// Smallest over largest singular value of the least-squares design.
         condition: f64,
+        /// The configured minimum.
+        min: f64,
     },
     /// A tilted loop's rod axis is too far from the loop plane's normal.
     #[error("a tilted loop's rod axis is {angle_deg:.2}° from the loop plane's normal (60° max)")]
@@ -143,6 +196,20 @@ pub enum UshapeError {
     /// A line computation failed.
     #[error("{0}")]
     Line(#[from] LineError),
+    /// The propagated uncertainty overflowed (coordinates too large).
+    #[error("the uncertainty of the {what} is not finite (coordinates too large)")]
+    Numerical {
+        /// Which quantity.
+        what: &'static str,
+    },
+    /// A configuration value is out of range.
+    #[error("ushape config '{field}' = {value} is invalid (must be finite and >= 0)")]
+    InvalidConfig {
+        /// The field name.
+        field: &'static str,
+        /// The value given.
+        value: f64,
+    },
 }
 
 /// One loop's result.
@@ -161,6 +228,31 @@ pub struct LoopResult {
     /// Each beam's chord length between its block and unblock, `[beam][pass]`, mm: the
     /// rod's diameter over the crossing angle (a check on the rod and the timing).
     pub chords_mm: [[f64; 2]; 2],
+    /// The covariance of `crossing_flange`, mm², B, from the a-priori edge σ.
+    pub crossing_covariance: Mat3,
+    /// 1σ of `crossing_flange` per B axis, mm.
+    pub crossing_sigma_mm: Vec3,
+}
+
+/// The rod's axis from two loops, with its uncertainty.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RodAxis {
+    /// Unit direction, B, from the first loop's crossing towards the second's.
+    pub axis: Vec3,
+    /// The rms angle between the estimated and the true axis, degrees (both crossings'
+    /// covariances across the axis, over their distance).
+    pub sigma_deg: f64,
+}
+
+/// The object tip by equation 13, with its uncertainty.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Tip {
+    /// The tip in E, mm.
+    pub tip_e: Vec3,
+    /// Its covariance, mm², E.
+    pub covariance: Mat3,
+    /// 1σ per E axis, mm.
+    pub sigma_mm: Vec3,
 }
 
 /// The most tilted loop must be this far from the loop plane's normal (degrees) to
@@ -192,6 +284,16 @@ pub fn beam_dirs_from_tilted_loops(
     flat: &[Vec3; 2],
     views: &[TiltedView],
 ) -> Result<([Vec3; 2], Vec<f64>), UshapeError> {
+    beam_dirs_from_tilted_loops_with(normal, flat, views, &UshapeConfig::default())
+}
+
+/// [`beam_dirs_from_tilted_loops`] with the limits of `cfg`.
+pub fn beam_dirs_from_tilted_loops_with(
+    normal: &Vec3,
+    flat: &[Vec3; 2],
+    views: &[TiltedView],
+    cfg: &UshapeConfig,
+) -> Result<([Vec3; 2], Vec<f64>), UshapeError> {
     check(normal, || "loop plane normal".into())?;
     let Some(n) = normal.try_normalize(1e-12) else {
         return Err(UshapeError::Line(LineError::ZeroDirection));
@@ -208,6 +310,7 @@ pub fn beam_dirs_from_tilted_loops(
         return Err(UshapeError::AxesTooClose {
             views: views.len(),
             angle_deg: 0.0,
+            min_deg: cfg.min_axes_angle_deg,
         });
     }
     let cols = 2 + views.len();
@@ -239,10 +342,11 @@ pub fn beam_dirs_from_tilted_loops(
             a[(row, 2 + k)] = 1.0;
         }
     }
-    if max_tilt_deg < MIN_AXES_ANGLE_DEG {
+    if max_tilt_deg < cfg.min_axes_angle_deg {
         return Err(UshapeError::AxesTooClose {
             views: views.len(),
             angle_deg: max_tilt_deg,
+            min_deg: cfg.min_axes_angle_deg,
         });
     }
     let svd = a.clone().svd(true, true);
@@ -250,14 +354,19 @@ pub fn beam_dirs_from_tilted_loops(
     let smin = svd.singular_values.min();
     // The inclination of a beam is seen only through how its turn differs from the
     // other beam's across the tilts.
-    if smax.is_nan() || smax <= 0.0 || smin / smax < MIN_VIEW_CONDITION {
+    let min = cfg.min_view_condition;
+    if smax.is_nan() || smax <= 0.0 || smin / smax < min {
         return Err(UshapeError::TiltAlongBeam {
             condition: smin / smax.max(1e-300),
+            min,
         });
     }
     let x = svd
         .solve(&y, 1e-12)
-        .map_err(|_| UshapeError::TiltAlongBeam { condition: 0.0 })?;
+        .map_err(|_| UshapeError::TiltAlongBeam {
+            condition: 0.0,
+            min,
+        })?;
     let dirs = [0, 1].map(|i| (b_h[i] + n * x[i]).normalize());
     let turns = (0..views.len()).map(|k| x[2 + k]).collect();
     Ok((dirs, turns))
@@ -267,8 +376,13 @@ pub fn beam_dirs_from_tilted_loops(
 /// smallest singular value of the design over the largest.
 pub const MIN_VIEW_CONDITION: f64 = 0.02;
 
-/// Solves one loop of 8 edges (time order).
+/// Solves one loop of 8 edges (time order) with [`UshapeConfig::default`].
 pub fn solve_loop(edges: &[LoopEdge]) -> Result<LoopResult, UshapeError> {
+    solve_loop_with(edges, &UshapeConfig::default())
+}
+
+/// Solves one loop of 8 edges (time order) under `cfg`.
+pub fn solve_loop_with(edges: &[LoopEdge], cfg: &UshapeConfig) -> Result<LoopResult, UshapeError> {
     if edges.len() != 8 {
         return Err(UshapeError::EdgeCount { found: edges.len() });
     }
@@ -290,7 +404,7 @@ pub fn solve_loop(edges: &[LoopEdge]) -> Result<LoopResult, UshapeError> {
             chords_mm[beam as usize][pass] = (b - c).norm();
         }
     }
-    let crossing = beams_from_midpoints(&midpoints)?;
+    let crossing = beams_from_midpoints_with(&midpoints, cfg)?;
     Ok(LoopResult {
         chords_mm,
         ..crossing
@@ -298,29 +412,42 @@ pub fn solve_loop(edges: &[LoopEdge]) -> Result<LoopResult, UshapeError> {
 }
 
 /// The crossing from the four midpoints `[beam][pass]` (e.g. with heights from the
-/// lift-off measurement, to get the beams' true offset).
+/// lift-off measurement, to get the beams' true offset), with [`UshapeConfig::default`].
 pub fn beams_from_midpoints(midpoints: &[[Vec3; 2]; 2]) -> Result<LoopResult, UshapeError> {
-    let mut lines = Vec::with_capacity(2);
+    beams_from_midpoints_with(midpoints, &UshapeConfig::default())
+}
+
+/// [`beams_from_midpoints`] under `cfg`; each midpoint is taken as the mean of two edges,
+/// σ = `edge_sigma_mm / √2` per axis.
+pub fn beams_from_midpoints_with(
+    midpoints: &[[Vec3; 2]; 2],
+    cfg: &UshapeConfig,
+) -> Result<LoopResult, UshapeError> {
+    check_config(cfg)?;
     for (beam, m) in midpoints.iter().enumerate() {
         check(&m[0], || format!("beam {beam} midpoint 0"))?;
         check(&m[1], || format!("beam {beam} midpoint 1"))?;
         let distance_mm = (m[1] - m[0]).norm();
-        if distance_mm < MIN_MIDPOINT_SEPARATION_MM {
+        if distance_mm < cfg.min_midpoint_separation_mm {
             return Err(UshapeError::MidpointsCoincide {
                 beam: beam as u8,
                 distance_mm,
+                min_mm: cfg.min_midpoint_separation_mm,
             });
         }
-        lines.push(Line3::through(&m[0], &m[1])?);
     }
-    let (a, b) = (lines[0], lines[1]);
+    let [a, b] = beam_lines(midpoints)?;
     let cross_angle = a.dir.cross(&b.dir).norm().asin().to_degrees();
-    if cross_angle < MIN_BEAM_ANGLE_DEG {
+    if cross_angle < cfg.min_beam_angle_deg {
         return Err(UshapeError::ParallelBeams {
             angle_deg: cross_angle,
+            min_deg: cfg.min_beam_angle_deg,
         });
     }
     let cp = closest_points(&a, &b)?;
+    let midpoint_sigma = cfg.edge_sigma_mm / std::f64::consts::SQRT_2;
+    let crossing_covariance = crossing_jacobian_product(midpoints)? * midpoint_sigma.powi(2);
+    let crossing_sigma_mm = sigmas(&crossing_covariance, "crossing")?;
     Ok(LoopResult {
         crossing_flange: cp.midpoint,
         midpoints: *midpoints,
@@ -328,7 +455,66 @@ pub fn beams_from_midpoints(midpoints: &[[Vec3; 2]; 2]) -> Result<LoopResult, Us
         beam_dirs: [a.dir, b.dir],
         beam_angle_deg: cp.angle_deg,
         chords_mm: [[0.0; 2]; 2],
+        crossing_covariance,
+        crossing_sigma_mm,
     })
+}
+
+fn beam_lines(midpoints: &[[Vec3; 2]; 2]) -> Result<[Line3; 2], UshapeError> {
+    let [m0, m1] = midpoints;
+    Ok([
+        Line3::through(&m0[0], &m0[1])?,
+        Line3::through(&m1[0], &m1[1])?,
+    ])
+}
+
+/// `J Jᵀ` for `J` the Jacobian of the crossing with respect to the 12 midpoint
+/// coordinates, by central differences.
+fn crossing_jacobian_product(midpoints: &[[Vec3; 2]; 2]) -> Result<Mat3, UshapeError> {
+    let crossing = |m: &[[Vec3; 2]; 2]| -> Result<Vec3, UshapeError> {
+        let [a, b] = beam_lines(m)?;
+        Ok(closest_points(&a, &b)?.midpoint)
+    };
+    let mut product = Mat3::zeros();
+    for beam in 0..2 {
+        for pass in 0..2 {
+            for axis in 0..3 {
+                let x = midpoints[beam][pass][axis];
+                let h = 1e-6 * x.abs().max(1.0);
+                let (mut plus, mut minus) = (*midpoints, *midpoints);
+                plus[beam][pass][axis] = x + h;
+                minus[beam][pass][axis] = x - h;
+                let column = (crossing(&plus)? - crossing(&minus)?) / (2.0 * h);
+                product += column * column.transpose();
+            }
+        }
+    }
+    Ok(product)
+}
+
+/// The per-axis 1σ of a covariance, refused when not finite.
+fn sigmas(covariance: &Mat3, what: &'static str) -> Result<Vec3, UshapeError> {
+    let sigma = covariance.diagonal().map(|v| v.max(0.0).sqrt());
+    if covariance.iter().chain(sigma.iter()).all(|v| v.is_finite()) {
+        Ok(sigma)
+    } else {
+        Err(UshapeError::Numerical { what })
+    }
+}
+
+fn check_config(cfg: &UshapeConfig) -> Result<(), UshapeError> {
+    let fields = [
+        ("edge_sigma_mm", cfg.edge_sigma_mm),
+        ("orientation_sigma_deg", cfg.orientation_sigma_deg),
+        ("min_midpoint_separation_mm", cfg.min_midpoint_separation_mm),
+        ("min_beam_angle_deg", cfg.min_beam_angle_deg),
+        ("min_axes_angle_deg", cfg.min_axes_angle_deg),
+        ("min_view_condition", cfg.min_view_condition),
+    ];
+    match fields.iter().find(|(_, v)| !(v.is_finite() && *v >= 0.0)) {
+        Some(&(field, value)) => Err(UshapeError::InvalidConfig { field, value }),
+        None => Ok(()),
+    }
 }
 
 /// The block/unblock pairs of one beam, in pass order. The loop may start with the
@@ -355,17 +541,35 @@ fn pair_edges(edges: &[LoopEdge], beam: u8) -> Result<[(Vec3, Vec3); 2], UshapeE
 }
 
 /// The rod's axis direction (unit, B) from the crossings of two loops at two heights:
-/// from `c1` towards `c2`, i.e. the direction the flange moved. The point of the rod at
-/// the crossing moved the other way along the rod.
-pub fn rod_axis(c1: &Vec3, c2: &Vec3) -> Result<Vec3, UshapeError> {
+/// from `first`'s towards `second`'s, i.e. the direction the flange moved (the point of
+/// the rod at the crossing moved the other way along the rod), with its rms angular σ
+/// from both crossings' covariances.
+pub fn rod_axis(
+    first: &LoopResult,
+    second: &LoopResult,
+    cfg: &UshapeConfig,
+) -> Result<RodAxis, UshapeError> {
+    let (c1, c2) = (&first.crossing_flange, &second.crossing_flange);
     check(c1, || "crossing 1".into())?;
     check(c2, || "crossing 2".into())?;
     let d = c2 - c1;
     let distance_mm = d.norm();
-    if distance_mm < MIN_MIDPOINT_SEPARATION_MM {
-        return Err(UshapeError::CrossingsCoincide { distance_mm });
+    if !(distance_mm >= cfg.min_midpoint_separation_mm) {
+        return Err(UshapeError::CrossingsCoincide {
+            distance_mm,
+            min_mm: cfg.min_midpoint_separation_mm,
+        });
     }
-    Ok(d / distance_mm)
+    let axis = d / distance_mm;
+    // d(axis) = (I − a aᵀ) d(d) / |d|: only the crossings' scatter across the axis tilts it.
+    let across = Mat3::identity() - axis * axis.transpose();
+    let covariance =
+        across * (first.crossing_covariance + second.crossing_covariance) * across.transpose();
+    let sigma_deg = (covariance.trace().max(0.0).sqrt() / distance_mm).to_degrees();
+    if !(sigma_deg.is_finite() && axis.iter().all(|v| v.is_finite())) {
+        return Err(UshapeError::Numerical { what: "rod axis" });
+    }
+    Ok(RodAxis { axis, sigma_deg })
 }
 
 /// Equation 12 as printed: `cos(angle) · radius`, with `angle_deg` the angle between
@@ -403,6 +607,41 @@ pub fn recovery_exact(axis_b: &Vec3, beam_dir_b: &Vec3, radius: f64) -> Result<f
 /// expressed in the flange frame of `flange` (the pose at the moment the tip clears).
 pub fn tip_eq13(flange: &Pose, crossing_b: &Vec3) -> Vec3 {
     flange.inverse().transform_point(crossing_b)
+}
+
+/// [`tip_eq13`] with its covariance: the crossing's `crossing_covariance` (B, mm²), the
+/// lift-off position's `edge_sigma_mm` and its orientation's `orientation_sigma_deg` (a
+/// small rotation about each B axis moves the tip by `Rᵀ [C − p]× ω`), all in E.
+pub fn tip_eq13_with_sigma(
+    flange: &Pose,
+    crossing_b: &Vec3,
+    crossing_covariance: &Mat3,
+    cfg: &UshapeConfig,
+) -> Result<Tip, UshapeError> {
+    check_config(cfg)?;
+    check(&flange.trans, || "lift-off flange position".into())?;
+    if !flange.rot.coords.iter().all(|v| v.is_finite()) {
+        return Err(UshapeError::NotFinite {
+            what: "lift-off flange orientation".into(),
+        });
+    }
+    check(crossing_b, || "crossing".into())?;
+    let r = flange.matrix();
+    let lever = crossing_b - flange.trans;
+    let k = lever.cross_matrix();
+    let angular = k * k.transpose() * cfg.orientation_sigma_deg.to_radians().powi(2);
+    let in_b = crossing_covariance + Mat3::identity() * cfg.edge_sigma_mm.powi(2) + angular;
+    let covariance = r.transpose() * in_b * r;
+    let tip_e = tip_eq13(flange, crossing_b);
+    let sigma_mm = sigmas(&covariance, "tip")?;
+    if !tip_e.iter().all(|v| v.is_finite()) {
+        return Err(UshapeError::Numerical { what: "tip" });
+    }
+    Ok(Tip {
+        tip_e,
+        covariance,
+        sigma_mm,
+    })
 }
 
 fn check_radius(radius: f64) -> Result<(), UshapeError> {
@@ -571,6 +810,18 @@ mod tests {
         ));
     }
 
+    /// A loop result at crossing `c` with an isotropic crossing σ.
+    fn loop_at(c: Vec3, sigma_mm: f64) -> LoopResult {
+        let m = [
+            [Vec3::new(-10.0, 0.0, 0.0), Vec3::new(10.0, 0.0, 0.0)],
+            [Vec3::new(0.0, -10.0, 0.0), Vec3::new(0.0, 10.0, 0.0)],
+        ];
+        let mut r = beams_from_midpoints(&m).unwrap();
+        r.crossing_flange = c;
+        r.crossing_covariance = Mat3::identity() * sigma_mm.powi(2);
+        r
+    }
+
     #[test]
     fn rod_axis_from_two_heights() {
         let cross = Vec3::new(100.0, 0.0, 0.0);
@@ -578,10 +829,14 @@ mod tests {
         let axis = rot_from_euler_zyx_deg(0.0, 0.0, 5.0) * Vec3::z();
         let c1 = cross + Vec3::new(1.0, 2.0, 150.0);
         let c2 = c1 + axis * 20.0;
-        let a = rod_axis(&c1, &c2).unwrap();
-        assert!((a - axis).norm() < 1e-12);
+        let cfg = UshapeConfig::default();
+        let a = rod_axis(&loop_at(c1, 0.01), &loop_at(c2, 0.01), &cfg).unwrap();
+        assert!((a.axis - axis).norm() < 1e-12);
+        // Two crossings, 2 dof across the axis each: sqrt(4) · 0.01 mm over 20 mm.
+        let want = (2.0 * 0.01 / 20.0f64).to_degrees();
+        assert!((a.sigma_deg - want).abs() < 1e-9, "{}", a.sigma_deg);
         assert!(matches!(
-            rod_axis(&c1, &c1),
+            rod_axis(&loop_at(c1, 0.01), &loop_at(c1, 0.01), &cfg),
             Err(UshapeError::CrossingsCoincide { .. })
         ));
     }
@@ -685,19 +940,215 @@ mod tests {
         assert!((tip_eq13(&flange, &crossing) - tip_e).norm() < 1e-9);
     }
 
+    fn sd(values: &[f64]) -> f64 {
+        let n = values.len() as f64;
+        let mean = values.iter().sum::<f64>() / n;
+        (values.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / (n - 1.0)).sqrt()
+    }
+
+    /// Monte Carlo over noisy loops: crossings of loops at `heights` (the same noise
+    /// model as [`UshapeConfig::edge_sigma_mm`], 0.02 mm per axis on every edge).
+    fn noisy_loops(runs: u64, height_mm: f64) -> Vec<(LoopResult, LoopResult)> {
+        let cross = Vec3::new(600.0, -50.0, 300.0);
+        let offset = Vec3::new(2.0, -1.0, -150.0);
+        let centre = cross - offset + Vec3::new(3.0, 4.0, 0.0);
+        let lift = Vec3::z() * height_mm;
+        (0..runs)
+            .map(|seed| {
+                let low = simulate_loop(cross, centre, 15.0, offset, 0.02, 2 * seed, 37.0);
+                let high =
+                    simulate_loop(cross, centre + lift, 15.0, offset, 0.02, 2 * seed + 1, 37.0);
+                (solve_loop(&low).unwrap(), solve_loop(&high).unwrap())
+            })
+            .collect()
+    }
+
+    /// The propagated σ agrees with the Monte Carlo sd within this factor (400 runs give
+    /// the sd to ±4 %; the rest is the linearisation).
+    const SIGMA_FACTOR: (f64, f64) = (0.8, 1.25);
+
+    fn agrees(empirical: f64, propagated: f64) -> bool {
+        let ratio = empirical / propagated;
+        (SIGMA_FACTOR.0..SIGMA_FACTOR.1).contains(&ratio)
+    }
+
+    #[test]
+    fn crossing_and_rod_axis_sigma_match_monte_carlo() {
+        let runs = noisy_loops(400, 20.0);
+        let (first, second) = &runs[0];
+        for axis in 0..3 {
+            let values: Vec<f64> = runs.iter().map(|r| r.0.crossing_flange[axis]).collect();
+            let (empirical, propagated) = (sd(&values), first.crossing_sigma_mm[axis]);
+            assert!(
+                agrees(empirical, propagated),
+                "axis {axis}: sd {empirical} vs σ {propagated}"
+            );
+        }
+        let cfg = UshapeConfig::default();
+        let rod = rod_axis(first, second, &cfg).unwrap();
+        let angles: Vec<f64> = runs
+            .iter()
+            .map(|(a, b)| {
+                rod_axis(a, b, &cfg)
+                    .unwrap()
+                    .axis
+                    .angle(&Vec3::z())
+                    .to_degrees()
+            })
+            .collect();
+        let rms = (angles.iter().map(|a| a * a).sum::<f64>() / angles.len() as f64).sqrt();
+        assert!(
+            agrees(rms, rod.sigma_deg),
+            "rms {rms}° vs σ {}°",
+            rod.sigma_deg
+        );
+    }
+
+    #[test]
+    fn tip_sigma_matches_monte_carlo() {
+        use crate::geometry::Rot;
+        let cfg = UshapeConfig::default();
+        let flange = Pose::new(
+            Vec3::new(500.0, 20.0, 600.0),
+            rot_from_euler_zyx_deg(10.0, 175.0, -3.0),
+        );
+        let crossing = flange.transform_point(&Vec3::new(1.0, -2.0, 180.0));
+        let crossing_cov = Mat3::from_diagonal(&Vec3::new(0.01, 0.02, 0.005).map(|s| s * s));
+        let tip = tip_eq13_with_sigma(&flange, &crossing, &crossing_cov, &cfg).unwrap();
+        let mut rng = ChaCha8Rng::seed_from_u64(3);
+        let unit = Normal::new(0.0, 1.0).unwrap();
+        let mut n3 = || {
+            Vec3::new(
+                unit.sample(&mut rng),
+                unit.sample(&mut rng),
+                unit.sample(&mut rng),
+            )
+        };
+        let s_theta = cfg.orientation_sigma_deg.to_radians();
+        let tips: Vec<Vec3> = (0..2000)
+            .map(|_| {
+                let c =
+                    crossing + crossing_cov.map(f64::sqrt).component_mul(&Mat3::identity()) * n3();
+                let rot = Rot::from_scaled_axis(n3() * s_theta) * flange.rot;
+                let noisy = Pose::new(flange.trans + n3() * cfg.edge_sigma_mm, rot);
+                tip_eq13(&noisy, &c)
+            })
+            .collect();
+        for axis in 0..3 {
+            let values: Vec<f64> = tips.iter().map(|t| t[axis]).collect();
+            let empirical = sd(&values);
+            assert!(
+                agrees(empirical, tip.sigma_mm[axis]),
+                "axis {axis}: sd {empirical} vs σ {}",
+                tip.sigma_mm[axis]
+            );
+        }
+    }
+
+    #[test]
+    fn config_default_holds_the_constants_and_limits_apply() {
+        let cfg = UshapeConfig::default();
+        assert_eq!(cfg.min_beam_angle_deg, MIN_BEAM_ANGLE_DEG);
+        assert_eq!(cfg.min_midpoint_separation_mm, MIN_MIDPOINT_SEPARATION_MM);
+        assert_eq!(cfg.min_axes_angle_deg, MIN_AXES_ANGLE_DEG);
+        assert_eq!(cfg.min_view_condition, MIN_VIEW_CONDITION);
+        // Beams 84.8° apart pass the default, not a 85° limit.
+        let edges = simulate_loop(
+            Vec3::zeros(),
+            Vec3::zeros(),
+            15.0,
+            Vec3::zeros(),
+            0.0,
+            0,
+            10.0,
+        );
+        assert!(solve_loop(&edges).is_ok());
+        let strict = UshapeConfig {
+            min_beam_angle_deg: 85.0,
+            ..cfg
+        };
+        assert!(matches!(
+            solve_loop_with(&edges, &strict),
+            Err(UshapeError::ParallelBeams { min_deg, .. }) if min_deg == 85.0
+        ));
+        let bad = UshapeConfig {
+            edge_sigma_mm: -1.0,
+            ..cfg
+        };
+        assert!(matches!(
+            solve_loop_with(&edges, &bad),
+            Err(UshapeError::InvalidConfig {
+                field: "edge_sigma_mm",
+                ..
+            })
+        ));
+        // σ scales with the edge σ; exact edges give exactly 0.
+        let zero = UshapeConfig {
+            edge_sigma_mm: 0.0,
+            ..cfg
+        };
+        assert_eq!(
+            solve_loop_with(&edges, &zero).unwrap().crossing_sigma_mm,
+            Vec3::zeros()
+        );
+    }
+
+    /// Mostly ordinary values, some anywhere in the finite range, some at its edges.
+    fn wide_f64() -> impl Strategy<Value = f64> {
+        prop_oneof![
+            6 => -1e4..1e4f64,
+            1 => any::<f64>().prop_filter("finite", |v| v.is_finite()),
+            1 => prop_oneof![Just(1e300), Just(-1e300), Just(f64::MAX), Just(1e-300), Just(0.0)],
+        ]
+    }
+
+    fn loop_is_finite(r: &LoopResult) -> bool {
+        let vectors = [
+            r.crossing_flange,
+            r.crossing_sigma_mm,
+            r.beam_dirs[0],
+            r.beam_dirs[1],
+        ];
+        vectors.iter().flat_map(|v| v.iter()).all(|v| v.is_finite())
+            && r.crossing_covariance.iter().all(|v| v.is_finite())
+            && r.midpoints
+                .iter()
+                .flatten()
+                .flat_map(|v| v.iter())
+                .all(|v| v.is_finite())
+            && r.chords_mm.iter().flatten().all(|v| v.is_finite())
+            && r.offset_mm.is_finite()
+            && r.beam_angle_deg.is_finite()
+    }
+
     proptest! {
         #[test]
-        fn no_panic_on_finite_input(v in proptest::collection::vec(-1e4..1e4f64, 24), bits in any::<u16>()) {
+        fn no_panic_on_finite_input_and_ok_is_finite(
+            v in proptest::collection::vec(wide_f64(), 24),
+            bits in any::<u16>(),
+            q in proptest::array::uniform4(wide_f64()),
+        ) {
             let edges: Vec<LoopEdge> = v.chunks_exact(3).enumerate().map(|(i, c)| LoopEdge {
                 beam: ((bits >> i) & 1) as u8,
                 blocked: (bits >> (i + 8)) & 1 == 1,
                 flange: Vec3::new(c[0], c[1], c[2]),
             }).collect();
-            if let Ok(r) = solve_loop(&edges) {
-                prop_assert!(r.crossing_flange.iter().all(|x| x.is_finite()));
+            let vec = |i: usize| Vec3::new(v[i], v[i + 1], v[i + 2]);
+            let cfg = UshapeConfig::default();
+            let loops = [solve_loop(&edges), solve_loop(&edges[..7]), beams_from_midpoints(&[[vec(0), vec(3)], [vec(6), vec(9)]])];
+            for r in loops.iter().flatten() {
+                prop_assert!(loop_is_finite(r), "{r:?}");
+            }
+            if let [Ok(a), _, Ok(b)] = &loops {
+                if let Ok(rod) = rod_axis(a, b, &cfg) {
+                    prop_assert!(rod.sigma_deg.is_finite() && (rod.axis.norm() - 1.0).abs() < 1e-9);
+                }
+            }
+            let rot = crate::geometry::Rot::from_quaternion(nalgebra::Quaternion::new(q[0], q[1], q[2], q[3]));
+            if let Ok(tip) = tip_eq13_with_sigma(&Pose::new(vec(12), rot), &vec(15), &Mat3::identity(), &cfg) {
+                prop_assert!(tip.tip_e.iter().chain(tip.sigma_mm.iter()).all(|x| x.is_finite()));
             }
             let _ = recovery_exact(&Vec3::new(v[0], v[1], v[2]), &Vec3::new(v[3], v[4], v[5]), v[6]);
-            let vec = |i: usize| Vec3::new(v[i], v[i + 1], v[i + 2]);
             let views = [
                 TiltedView { axis: vec(6), lines: [vec(9), vec(12)] },
                 TiltedView { axis: vec(15), lines: [vec(18), vec(21)] },
@@ -714,6 +1165,20 @@ mod tests {
             edges[i].flange[axis] = f64::NAN;
             let refused = matches!(solve_loop(&edges), Err(UshapeError::NotFinite { .. }));
             prop_assert!(refused);
+            let mut pose = Pose::new(Vec3::new(1.0, 2.0, 3.0), crate::geometry::Rot::identity());
+            let mut crossing = Vec3::new(4.0, 5.0, 6.0);
+            match i % 3 {
+                0 => pose.trans[axis] = f64::NAN,
+                1 => crossing[axis] = f64::NAN,
+                _ => {
+                    let mut q = pose.rot.into_inner();
+                    q.coords[axis] = f64::NAN;
+                    pose.rot = crate::geometry::Rot::new_unchecked(q);
+                }
+            }
+            let cfg = UshapeConfig::default();
+            let tip = tip_eq13_with_sigma(&pose, &crossing, &Mat3::zeros(), &cfg);
+            prop_assert!(matches!(tip, Err(UshapeError::NotFinite { .. })), "{tip:?}");
         }
     }
 }
