@@ -302,7 +302,7 @@ pub fn solve(flange: &[Pose], cfg: &FourPointConfig) -> Result<FourPointResult, 
         Ok(result)
     };
     let fit = match refine(&poses, &all, &start, cfg)? {
-        Refined::Fit(fit) => fit,
+        Refined::Fit(fit) => *fit,
         Refined::NotConverged(why) => return fallback(why),
     };
     let outlier = if poses.len() >= MIN_POSES_FOR_OUTLIER {
@@ -790,7 +790,7 @@ struct Normal {
 
 /// What Gauss–Newton gave: a fit, or the reason it did not settle.
 enum Refined {
-    Fit(Fit),
+    Fit(Box<Fit>),
     NotConverged(Fallback),
 }
 
@@ -849,7 +849,7 @@ fn refine(
         });
     }
     let information_inverse = chol.inverse();
-    Ok(Refined::Fit(Fit {
+    Ok(Refined::Fit(Box::new(Fit {
         tcp,
         fixed_point,
         covariance: information_inverse * variance_factor,
@@ -857,7 +857,7 @@ fn refine(
         iterations,
         variance_factor,
         information_inverse: Some(information_inverse),
-    }))
+    })))
 }
 
 fn convergence_tolerance(inv: &Matrix6<f64>) -> f64 {
@@ -907,7 +907,7 @@ fn find_outlier(
     Ok(Some(Outlier {
         pose: worst,
         start,
-        fit: refit,
+        fit: *refit,
     }))
 }
 
@@ -1543,11 +1543,10 @@ mod tests {
             poses in proptest::collection::vec(finite_pose(), 0..8),
             cfg in finite_config(),
         ) {
-            for r in [solve(&poses, &cfg), solve_one_step(&poses), solve_pairwise(&poses)] {
-                if let Ok(r) = r {
-                    prop_assert!(r.is_finite(), "{r:?}");
-                    prop_assert_eq!(r.per_pose_error_mm.len(), poses.len());
-                }
+            let results = [solve(&poses, &cfg), solve_one_step(&poses), solve_pairwise(&poses)];
+            for r in results.into_iter().flatten() {
+                prop_assert!(r.is_finite(), "{r:?}");
+                prop_assert_eq!(r.per_pose_error_mm.len(), poses.len());
             }
         }
 

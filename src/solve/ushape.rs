@@ -554,7 +554,7 @@ pub fn rod_axis(
     check(c2, || "crossing 2".into())?;
     let d = c2 - c1;
     let distance_mm = d.norm();
-    if !(distance_mm >= cfg.min_midpoint_separation_mm) {
+    if distance_mm.is_nan() || distance_mm < cfg.min_midpoint_separation_mm {
         return Err(UshapeError::CrossingsCoincide {
             distance_mm,
             min_mm: cfg.min_midpoint_separation_mm,
