@@ -173,6 +173,12 @@ impl Engine {
         self
     }
 
+    /// The id the next `START` will get: the shell carries it to the next session, so run
+    /// ids stay unique for the daemon's life.
+    pub fn next_run_id(&self) -> u64 {
+        self.next_run_id
+    }
+
     /// The calibrations this session knows (given at start plus those it saved).
     pub fn known(&self) -> &[CalibrationRecord] {
         &self.known

@@ -123,6 +123,8 @@ struct Shared {
     procedures: ProcedureConfig,
     align: AlignConfig,
     controller: ControllerConfig,
+    /// The id the next run gets, carried from session to session.
+    next_run_id: AtomicU64,
 }
 
 /// The calibration daemon, bound and ready to [`run`](Daemon::run).
@@ -180,6 +182,12 @@ impl Daemon {
                     }
                 })?),
             };
+        let first_run_id = storage
+            .latest_records()
+            .iter()
+            .map(|r| r.run_id + 1)
+            .max()
+            .unwrap_or(1);
         let shared = Arc::new(Shared {
             clock: io.clock,
             metrics: Arc::new(Metrics::default()),
@@ -187,6 +195,7 @@ impl Daemon {
             procedures: config.procedures.clone(),
             align: config.align.clone(),
             controller: config.controller.clone(),
+            next_run_id: AtomicU64::new(first_run_id),
         });
         Ok(Daemon {
             endpoint,
@@ -503,7 +512,9 @@ impl Session {
     fn new(shared: Arc<Shared>, peer: SocketAddr) -> Self {
         let now = shared.clock.now();
         let known = lock_storage(&shared).latest_records();
-        let engine = Engine::new(shared.procedures.clone(), known).with_align(&shared.align);
+        let engine = Engine::new(shared.procedures.clone(), known)
+            .with_align(&shared.align)
+            .with_first_run_id(shared.next_run_id.load(Ordering::Relaxed));
         let bucket = TokenBucket::new(shared.controller.rate_limit_per_s, now);
         let idle_limit = from_secs(shared.controller.idle_timeout_s);
         Self {
@@ -560,6 +571,9 @@ impl Session {
             }
         };
         self.engine.on_disconnect(self.shared.clock.now());
+        self.shared
+            .next_run_id
+            .fetch_max(self.engine.next_run_id(), Ordering::Relaxed);
         if let Some(span) = self.run_span.take() {
             span.in_scope(|| warn!("run aborted, nothing applied: {end}"));
         }
@@ -866,6 +880,36 @@ mod tests {
             0,
             "no connection was refused"
         );
+        stop.send(()).unwrap();
+        task.await.unwrap().unwrap();
+    }
+
+    #[tokio::test]
+    async fn run_ids_stay_unique_across_sessions() {
+        let io = DaemonIo {
+            clock: VirtualClock::new(0),
+            laser: None,
+            edges: None,
+        };
+        let (addr, m, stop, task, _dir) = start(loopback_config(), io).await;
+        let mut started = Vec::new();
+        for round in 1..=3u64 {
+            let mut rd = BufReader::new(TcpStream::connect(addr).await.unwrap());
+            for request in ["HELLO 1", "START ushape-tool utool1", "BYE"] {
+                rd.get_mut()
+                    .write_all(format!("{request}\n").as_bytes())
+                    .await
+                    .unwrap();
+                let mut line = String::new();
+                rd.read_line(&mut line).await.unwrap();
+                if request.starts_with("START") {
+                    started.push(line.trim().to_string());
+                }
+            }
+            drop(rd);
+            wait_for(&m.sessions_ended, round).await;
+        }
+        assert_eq!(started, ["OK RUN 1", "OK RUN 2", "OK RUN 3"]);
         stop.send(()).unwrap();
         task.await.unwrap().unwrap();
     }
