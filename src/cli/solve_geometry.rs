@@ -401,6 +401,17 @@ fn edge_error(file: &str, rows: &[CsvRow], e: edge::EdgeError) -> CliError {
             line_of_s(from),
             line_of_s(to)
         )),
+        E::Numerical {
+            what,
+            value,
+            first,
+            last,
+        } => CliError::Data(format!(
+            "{file}: numerically out of range: {what} is {value:e} in the stable run on lines \
+             {}..={}",
+            line(first),
+            line(last)
+        )),
         other => data(file, other),
     }
 }
@@ -601,6 +612,21 @@ mod tests {
         let text = e.to_string();
         assert!(
             text.contains("lines 5..=7") && !text.contains("sample"),
+            "{text}"
+        );
+        let e = edge_error(
+            "f.csv",
+            &rows,
+            edge::EdgeError::Numerical {
+                what: "reading span",
+                value: f64::INFINITY,
+                first: 1,
+                last: 2,
+            },
+        );
+        let text = e.to_string();
+        assert!(
+            text.contains("lines 6..=7") && !text.contains("sample"),
             "{text}"
         );
         let e = edge_error(
