@@ -267,7 +267,8 @@ mod tests {
         for v in [[0.0, 1e300, 0.0], [1e155, 1e155, 0.0], [-1e308, 0.0, 1e308]] {
             match c.calc(CalcOp::Orient(v), &cfg) {
                 Ok((body, _)) => {
-                    let want = c.calc(CalcOp::Orient(v.map(|x| x / 1e300)), &cfg);
+                    let largest = v.iter().fold(0.0_f64, |m, x| m.max(x.abs()));
+                    let want = c.calc(CalcOp::Orient(v.map(|x| x / largest)), &cfg);
                     assert_eq!(Ok(body.clone()), want.map(|w| w.0), "{v:?}: {body}");
                 }
                 Err(e) => assert_eq!(e.code, 422, "{v:?}: {e:?}"),
