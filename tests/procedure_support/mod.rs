@@ -5,6 +5,7 @@
 
 pub mod daemon;
 pub mod sim;
+pub mod ushape_synthetic;
 pub mod utool;
 
 use cellcal::geometry::{Pose, Rot, Vec3};
