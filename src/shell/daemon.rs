@@ -794,6 +794,26 @@ mod tests {
         (addr, metrics, tx, task, dir)
     }
 
+    /// A daemon on `clock` with no sensors that closes a session idle for 1 s.
+    async fn start_with_one_second_idle(
+        clock: &Arc<VirtualClock>,
+    ) -> (
+        SocketAddr,
+        Arc<Metrics>,
+        tokio::sync::oneshot::Sender<()>,
+        JoinHandle<Result<(), DaemonError>>,
+        tempfile::TempDir,
+    ) {
+        let mut config = loopback_config();
+        config.controller.idle_timeout_s = 1.0;
+        let io = DaemonIo {
+            clock: clock.clone(),
+            laser: None,
+            edges: None,
+        };
+        start(config, io).await
+    }
+
     async fn wait_for(counter: &AtomicU64, n: u64) {
         for _ in 0..500 {
             if counter.load(Ordering::SeqCst) >= n {
@@ -917,14 +937,7 @@ mod tests {
     #[tokio::test]
     async fn idle_timeout_follows_the_injected_clock() {
         let clock = VirtualClock::new(0);
-        let mut config = loopback_config();
-        config.controller.idle_timeout_s = 1.0;
-        let io = DaemonIo {
-            clock: clock.clone(),
-            laser: None,
-            edges: None,
-        };
-        let (addr, m, stop, task, _dir) = start(config, io).await;
+        let (addr, m, stop, task, _dir) = start_with_one_second_idle(&clock).await;
         let conn = TcpStream::connect(addr).await.unwrap();
         wait_for(&m.sessions, 1).await;
         tokio::time::sleep(TICK * 3).await;
@@ -967,14 +980,7 @@ mod tests {
     #[tokio::test]
     async fn malformed_lines_do_not_keep_an_idle_session_open() {
         let clock = VirtualClock::new(0);
-        let mut config = loopback_config();
-        config.controller.idle_timeout_s = 1.0;
-        let io = DaemonIo {
-            clock: clock.clone(),
-            laser: None,
-            edges: None,
-        };
-        let (addr, m, stop, task, _dir) = start(config, io).await;
+        let (addr, m, stop, task, _dir) = start_with_one_second_idle(&clock).await;
         let mut rd = BufReader::new(TcpStream::connect(addr).await.unwrap());
         wait_for(&m.sessions, 1).await;
         // Every 0.7 s: a byte the framing refuses, then a printable line nothing parses.
@@ -1004,14 +1010,7 @@ mod tests {
     #[tokio::test]
     async fn well_formed_requests_keep_a_session_open() {
         let clock = VirtualClock::new(0);
-        let mut config = loopback_config();
-        config.controller.idle_timeout_s = 1.0;
-        let io = DaemonIo {
-            clock: clock.clone(),
-            laser: None,
-            edges: None,
-        };
-        let (addr, m, stop, task, _dir) = start(config, io).await;
+        let (addr, m, stop, task, _dir) = start_with_one_second_idle(&clock).await;
         let mut rd = BufReader::new(TcpStream::connect(addr).await.unwrap());
         wait_for(&m.sessions, 1).await;
         for k in 1..=6 {
