@@ -8,9 +8,20 @@
 //! ABB order `[q1, q2, q3, q4] = [w, x, y, z]`, normalised, with a fixed sign (see
 //! [`canonical_abb`]).
 //!
-//! This module is pure: no I/O, no clock, no allocation beyond the stack.
+//! This module is pure: no I/O, no clock, no allocation beyond the stack (except the
+//! matrices of [`svd_dyn`]).
+//!
+//! The matrix decompositions the solvers use ([`svd3`], [`svd_dyn`],
+//! [`symmetric_eigen3`]) live here with an iteration cap. nalgebra's plain forms
+//! (`svd`, `symmetric_eigen`, …) iterate until they converge, with no limit, and on a
+//! NaN, or on some badly scaled finite input, they never return: a proptest of the
+//! U-tool solver once hung CI that way. clippy's `disallowed-methods` forbids the plain
+//! forms.
 
-use nalgebra::{Matrix3, Quaternion, Rotation3, Unit, UnitQuaternion, Vector3};
+use nalgebra::{
+    DMatrix, Dyn, Matrix3, Quaternion, Rotation3, SymmetricEigen, Unit, UnitQuaternion, Vector3,
+    SVD, U3,
+};
 
 /// A 3-vector in millimetres.
 pub type Vec3 = Vector3<f64>;
@@ -211,13 +222,49 @@ pub fn nearest_rotation(m: &Mat3) -> Mat3 {
     if !(largest.is_finite() && largest > 0.0) {
         return Mat3::identity();
     }
-    let svd = (m / largest).svd(true, true);
-    let (u, v_t) = match (svd.u, svd.v_t) {
-        (Some(u), Some(v_t)) => (u, v_t),
-        _ => return Mat3::identity(),
+    let Some(SVD {
+        u: Some(u),
+        v_t: Some(v_t),
+        ..
+    }) = svd3(m / largest, true, true)
+    else {
+        return Mat3::identity();
     };
     let d = (u * v_t).determinant().signum();
     u * Mat3::from_diagonal(&Vec3::new(1.0, 1.0, d)) * v_t
+}
+
+/// The most iterations a decomposition may take, in total. A 3×3 converges in a few
+/// tens; the cap only stops a decomposition that never would.
+pub const MAX_DECOMPOSITION_ITERATIONS: usize = 10_000;
+
+/// The SVD of `m` (singular values descending), or `None` if `m` is not finite, the
+/// iteration did not converge within [`MAX_DECOMPOSITION_ITERATIONS`], or a singular
+/// value overflowed.
+pub fn svd3(m: Mat3, compute_u: bool, compute_v: bool) -> Option<SVD<f64, U3, U3>> {
+    let (eps, cap) = (f64::EPSILON, MAX_DECOMPOSITION_ITERATIONS);
+    let svd = all_finite(m.iter()).then(|| m.try_svd(compute_u, compute_v, eps, cap))??;
+    all_finite(svd.singular_values.iter()).then_some(svd)
+}
+
+/// [`svd3`] for a matrix of any shape.
+pub fn svd_dyn(m: DMatrix<f64>, compute_u: bool, compute_v: bool) -> Option<SVD<f64, Dyn, Dyn>> {
+    let (eps, cap) = (f64::EPSILON, MAX_DECOMPOSITION_ITERATIONS);
+    let svd = all_finite(m.iter()).then(|| m.try_svd(compute_u, compute_v, eps, cap))??;
+    all_finite(svd.singular_values.iter()).then_some(svd)
+}
+
+fn all_finite<'a>(mut values: impl Iterator<Item = &'a f64>) -> bool {
+    values.all(|v| v.is_finite())
+}
+
+/// The eigen-decomposition of the symmetric `m` (eigenvalues unsorted), or `None` if `m`
+/// is not finite, the iteration did not converge within [`MAX_DECOMPOSITION_ITERATIONS`],
+/// or the result overflowed.
+pub fn symmetric_eigen3(m: Mat3) -> Option<SymmetricEigen<f64, U3>> {
+    let (eps, cap) = (f64::EPSILON, MAX_DECOMPOSITION_ITERATIONS);
+    let eig = all_finite(m.iter()).then(|| m.try_symmetric_eigen(eps, cap))??;
+    all_finite(eig.eigenvalues.iter().chain(eig.eigenvectors.iter())).then_some(eig)
 }
 
 /// RAPID `OrientZYX(z, y, x)`: `R = Rz(z) · Ry(y) · Rx(x)`, angles in degrees.
@@ -330,6 +377,42 @@ mod tests {
     }
 
     #[test]
+    fn decompositions_refuse_what_would_never_converge() {
+        // This 4×4 (NaN from an overflowed projection) once hung nalgebra's plain `svd`
+        // in the U-tool solver, stalling CI until its 90-minute limit.
+        let nan = f64::NAN;
+        let hung = DMatrix::from_column_slice(
+            4,
+            4,
+            &[
+                nan, 0.0, nan, 0.0, 0.0, -0.1278, 0.0, 0.3836, 1.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0,
+                1.0,
+            ],
+        );
+        assert!(svd_dyn(hung.clone(), true, true).is_none());
+        assert!(hung
+            .try_svd(true, true, f64::EPSILON, MAX_DECOMPOSITION_ITERATIONS)
+            .is_none());
+        let mut m = Mat3::identity();
+        for bad in [f64::NAN, f64::INFINITY, f64::NEG_INFINITY] {
+            m[(1, 2)] = bad;
+            assert!(svd3(m, true, true).is_none());
+            assert!(symmetric_eigen3(m).is_none());
+        }
+        let m = Mat3::new(2.0, 1.0, 0.0, 1.0, 2.0, 0.0, 0.0, 0.0, 5.0);
+        let mut values: Vec<f64> = symmetric_eigen3(m)
+            .unwrap()
+            .eigenvalues
+            .iter()
+            .copied()
+            .collect();
+        values.sort_by(f64::total_cmp);
+        assert!((values[0] - 1.0).abs() < 1e-12 && (values[2] - 5.0).abs() < 1e-12);
+        let svd = svd3(m, true, true).unwrap();
+        assert!((svd.recompose().unwrap() - m).amax() < 1e-12);
+    }
+
+    #[test]
     fn canonical_sign_makes_w_positive() {
         assert_eq!(
             canonical_abb([-0.5, 0.5, -0.5, 0.5]),
@@ -433,7 +516,32 @@ mod tests {
         assert_eq!(nearest_rotation(&Mat3::zeros()), Mat3::identity());
     }
 
+    fn wide() -> impl Strategy<Value = f64> {
+        prop_oneof![
+            4 => -1e4..1e4f64,
+            1 => any::<f64>(),
+            1 => prop_oneof![Just(f64::MAX), Just(1e-300), Just(-f64::MIN_POSITIVE / 8.0), Just(0.0)],
+        ]
+    }
+
     proptest! {
+        #[test]
+        fn decompositions_always_return_and_a_result_is_finite(
+            v in proptest::collection::vec(wide(), 9),
+        ) {
+            let m = Mat3::from_column_slice(&v);
+            if let Some(svd) = svd3(m, true, true) {
+                prop_assert!(svd.singular_values.iter().all(|s| s.is_finite() && *s >= 0.0));
+            }
+            if let Some(eig) = symmetric_eigen3(m) {
+                prop_assert!(eig.eigenvalues.iter().all(|e| e.is_finite()));
+            }
+            let d = DMatrix::from_column_slice(3, 3, &v);
+            if let Some(svd) = svd_dyn(d, false, false) {
+                prop_assert!(svd.singular_values.iter().all(|s| s.is_finite() && *s >= 0.0));
+            }
+        }
+
         #[test]
         fn matrix_round_trip(r in rot_strategy()) {
             let back = rot_from_matrix(&r.to_rotation_matrix().into_inner());

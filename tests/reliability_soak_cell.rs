@@ -9,7 +9,7 @@
 //! the process's live heap (a counting allocator, less the simulated robot's plan, which
 //! the simulation keeps whole) by the median per run, tight enough that a leak of 1 KB
 //! per procedure or per 1000 samples fails it, and in all; VmRSS (after `malloc_trim`)
-//! within 15 % (coarse: allocator fragmentation).
+//! under a 64 MB ceiling (it varies by a third from run to run with the heap flat).
 
 use cellcal::sequence::Procedure;
 use cellcal::sim::cell::{soak, CellOptions, Delivered, ProcedureReport};
@@ -70,12 +70,13 @@ const MAX_MEDIAN_GROWTH_PER_RUN_BYTES: i64 = 768;
 /// After the warm-up, the growth of the live heap from the end of the first third to the
 /// end, bytes (a leak of 1 KB per 1000 samples leaves ~250 KB).
 const MAX_HEAP_GROWTH_BYTES: i64 = 192 * 1024;
-/// VmRSS growth allowed over the same stretch, percent. Coarse: the ~120 MB the stored
-/// records take (`Storage` keeps each object's latest record, diagnostics and all, and
-/// every session's engine gets a copy) are freed and rebuilt in small blocks every run,
-/// and glibc's arenas fragment under that; with the live heap flat to the byte, VmRSS
-/// still moved by 1–8 % between runs on a loaded machine. The leak check is the heap's.
-const MAX_RSS_GROWTH_PERCENT: u64 = 15;
+/// The most the process may hold resident (VmRSS, kB) at any mark after the warm-up. A
+/// ceiling, not a growth bound: with the live heap flat to the byte, VmRSS after
+/// `malloc_trim` still lands anywhere in 21–34 MB from one soak to the next (glibc's
+/// per-thread arenas and the runtime's threads), and a growth bound of 15 % failed on
+/// such a run. The leak check is the heap's; this one catches what the heap cannot see
+/// and gross retention such as the 148 MB the stored records once held.
+const MAX_RSS_KB: u64 = 64 * 1024;
 
 /// VmRSS after handing the allocator's free pages back to the kernel (`malloc_trim`):
 /// what the process holds, not what glibc's arenas keep for later.
@@ -284,10 +285,9 @@ async fn soak_the_virtual_cell_for_ten_simulated_minutes() {
         warm.live_bytes,
         end.live_bytes
     );
+    let rss_max = marks[warm_at..].iter().map(|m| m.rss_kb).max().unwrap_or(0);
     assert!(
-        end.rss_kb < warm.rss_kb + warm.rss_kb * MAX_RSS_GROWTH_PERCENT / 100,
-        "VmRSS grew from {} kB to {} kB",
-        warm.rss_kb,
-        end.rss_kb
+        rss_max < MAX_RSS_KB,
+        "VmRSS reached {rss_max} kB after the warm-up (ceiling {MAX_RSS_KB} kB)"
     );
 }

@@ -17,7 +17,7 @@
 //! Pure: samples in, a model out. This module must not read a clock, a socket or a file.
 
 use crate::geometry::Vec3;
-use nalgebra::{DMatrix, DVector, Matrix3, SymmetricEigen, Vector3};
+use nalgebra::{DMatrix, DVector, Matrix3, Vector3};
 use serde::{Deserialize, Serialize};
 use std::f64::consts::TAU;
 
@@ -169,7 +169,7 @@ fn fit_circle(points: &[Vec3]) -> Option<(Vec3, Vec3, f64, f64)> {
         .iter()
         .map(|p| (p - mean) * (p - mean).transpose())
         .sum::<Matrix3<f64>>();
-    let eig = SymmetricEigen::new(cov);
+    let eig = crate::geometry::symmetric_eigen3(cov)?;
     let k = eig.eigenvalues.imin();
     let normal = eig
         .eigenvectors

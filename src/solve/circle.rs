@@ -248,6 +248,12 @@ fn least_squares_circle(points: &[Vec3], cfg: &CircleConfig) -> Result<Circle3, 
         PlaneError::NotFinite { index } => CircleError::NotFinite { index },
         PlaneError::TooFewPoints { n } => CircleError::TooFewPoints { n },
         PlaneError::Coincident { n, .. } => CircleError::AllCoincident { n },
+        PlaneError::Numerical { n, spread_mm } => CircleError::NumericalRange {
+            n,
+            what: "scatter",
+            value: spread_mm,
+            max_mm: cfg.max_scatter_mm,
+        },
     })?;
     let normal = plane.normal;
     let [u_ax, v_ax] = plane.axes;

@@ -36,7 +36,7 @@
 //! Pure: no I/O, no clock, no randomness.
 
 use crate::geometry::{Mat3, Pose, Vec3};
-use nalgebra::{Matrix6, SymmetricEigen, Vector6};
+use nalgebra::{Matrix6, Vector6};
 
 /// How orientation noise enters the flange pose, for the weighting and for the bound.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
@@ -384,12 +384,11 @@ pub fn solve_pairwise(flange: &[Pose]) -> Result<FourPointResult, FourPointError
             row += 3;
         }
     }
-    let svd = a.svd(true, true);
-    let x = svd
-        .solve(&b, 1e-12)
-        .map_err(|_| FourPointError::Numerical {
-            stage: "pairwise SVD",
-        })?;
+    let numerical = || FourPointError::Numerical {
+        stage: "pairwise SVD",
+    };
+    let svd = crate::geometry::svd_dyn(a, true, true).ok_or_else(numerical)?;
+    let x = svd.solve(&b, 1e-12).map_err(|_| numerical())?;
     let tcp = Vec3::new(x[0], x[1], x[2]);
     let fit = linear_fit_from_tcp(&poses, &all, tcp, eigen);
     report(&poses, &all, &fit, Method::Pairwise, None)
@@ -562,10 +561,7 @@ struct Fit {
 
 /// Symmetric 3×3 eigen-decomposition, ascending, or `None` on non-finite input.
 fn sym_eigen3(m: &Mat3) -> Option<(Vec3, Mat3)> {
-    if !m.iter().all(|v| v.is_finite()) {
-        return None;
-    }
-    let eig = SymmetricEigen::try_new(*m, 1e-15, 500)?;
+    let eig = crate::geometry::symmetric_eigen3(*m)?;
     let mut idx = [0usize, 1, 2];
     idx.sort_by(|a, b| eig.eigenvalues[*a].total_cmp(&eig.eigenvalues[*b]));
     let values = Vec3::new(

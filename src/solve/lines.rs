@@ -38,6 +38,15 @@ pub enum LineError {
         /// Their largest distance from the centroid, mm.
         spread_mm: f64,
     },
+    /// The points' scatter could not be decomposed: it overflowed (points too far apart
+    /// for f64) or its eigen-decomposition did not converge.
+    #[error("the {n} points' scatter is numerically out of range (spread {spread_mm:.3e} mm)")]
+    Numerical {
+        /// How many points.
+        n: usize,
+        /// Their largest distance from the centroid, mm.
+        spread_mm: f64,
+    },
     /// A direction vector of (near) zero length.
     #[error("the line's direction has zero length")]
     ZeroDirection,
@@ -189,7 +198,8 @@ pub fn fit_line(points: &[Vec3]) -> Result<LineFit, LineError> {
         let d = p - centroid;
         m + d * d.transpose()
     });
-    let eig = scatter.symmetric_eigen();
+    let eig =
+        crate::geometry::symmetric_eigen3(scatter).ok_or(LineError::Numerical { n, spread_mm })?;
     let mut best = 0;
     for k in 1..3 {
         if eig.eigenvalues[k] > eig.eigenvalues[best] {
@@ -290,6 +300,15 @@ mod tests {
             fit_line(&[Vec3::x(), Vec3::new(f64::NAN, 0.0, 0.0)]),
             Err(LineError::NotFinite { .. })
         ));
+    }
+
+    #[test]
+    fn a_scatter_that_overflows_is_refused_not_decomposed() {
+        let got = fit_line(&[Vec3::zeros(), Vec3::new(1e200, 1e200, 0.0)]);
+        assert!(
+            matches!(got, Err(LineError::Numerical { n: 2, .. })),
+            "{got:?}"
+        );
     }
 
     proptest! {

@@ -33,6 +33,15 @@ pub enum PlaneError {
         /// Their largest distance from the centroid, mm.
         spread_mm: f64,
     },
+    /// The points' scatter could not be decomposed: it overflowed (points too far apart
+    /// for f64) or its eigen-decomposition did not converge.
+    #[error("the {n} points' scatter is numerically out of range (spread {spread_mm:.3e} mm)")]
+    Numerical {
+        /// How many points.
+        n: usize,
+        /// Their largest distance from the centroid, mm.
+        spread_mm: f64,
+    },
     /// The points lie on one line: the rotation about it is unobservable.
     #[error("the {n} points are collinear (scatter across their line {across_mm:.3e} mm against {along_mm:.3} mm along it): the plane's tilt about that line is unobservable")]
     Collinear {
@@ -136,7 +145,8 @@ pub fn fit_plane(points: &[Vec3]) -> Result<PlaneFit, PlaneError> {
         let d = p - centroid;
         m + d * d.transpose()
     });
-    let eig = scatter.symmetric_eigen();
+    let eig =
+        crate::geometry::symmetric_eigen3(scatter).ok_or(PlaneError::Numerical { n, spread_mm })?;
     let mut order = [0usize, 1, 2];
     order.sort_by(|&a, &b| eig.eigenvalues[b].total_cmp(&eig.eigenvalues[a]));
     let [big, mid, small] = order;
@@ -236,6 +246,21 @@ mod tests {
             fit_plane(&[Vec3::x(), Vec3::y()]),
             Err(PlaneError::TooFewPoints { n: 2 })
         ));
+    }
+
+    #[test]
+    fn a_scatter_that_overflows_is_refused_not_decomposed() {
+        let big = 1e200;
+        let pts = [
+            Vec3::zeros(),
+            Vec3::new(big, 0.0, 0.0),
+            Vec3::new(0.0, big, 0.0),
+        ];
+        let got = fit_plane(&pts);
+        assert!(
+            matches!(got, Err(PlaneError::Numerical { n: 3, .. })),
+            "{got:?}"
+        );
     }
 
     proptest! {

@@ -132,7 +132,10 @@ pub fn predict(rotations: &[Rot]) -> Result<Prediction, PlanError> {
     let n = mats.len() as f64;
     let mean = mats.iter().fold(Mat3::zeros(), |a, r| a + r) / n;
     let m = Mat3::identity() - mean.transpose() * mean;
-    let mut eig: Vec<f64> = m.symmetric_eigenvalues().iter().copied().collect();
+    let eig = crate::geometry::symmetric_eigen3(m).ok_or(FourPointError::Numerical {
+        stage: "observability eigenvalues",
+    })?;
+    let mut eig: Vec<f64> = eig.eigenvalues.iter().copied().collect();
     eig.sort_by(f64::total_cmp);
     Ok(Prediction {
         sigma_per_mm: cov.diagonal().map(|v| v.max(0.0).sqrt()),

@@ -338,13 +338,12 @@ fn normals(planes: &[PlaneFit; 3]) -> Mat3 {
 
 fn coplanar(planes: &[PlaneFit; 3], set: PointSet) -> ThreePlaneError {
     let n = normals(planes);
-    let svd = n.svd(false, true);
-    let axis = svd
-        .v_t
-        .map(|v_t| {
+    let axis = crate::geometry::svd3(n, false, true)
+        .and_then(|svd| Some((svd.v_t?, svd.singular_values)))
+        .map(|(v_t, singular_values)| {
             let mut k = 0;
             for i in 1..3 {
-                if svd.singular_values[i] < svd.singular_values[k] {
+                if singular_values[i] < singular_values[k] {
                     k = i;
                 }
             }

@@ -196,8 +196,9 @@ pub enum UshapeError {
     /// A line computation failed.
     #[error("{0}")]
     Line(#[from] LineError),
-    /// The propagated uncertainty overflowed (coordinates too large).
-    #[error("the uncertainty of the {what} is not finite (coordinates too large)")]
+    /// A computed quantity or its propagated uncertainty overflowed (coordinates too
+    /// large for the arithmetic), or a decomposition did not converge.
+    #[error("the {what} is not finite (coordinates too large)")]
     Numerical {
         /// Which quantity.
         what: &'static str,
@@ -294,15 +295,11 @@ pub fn beam_dirs_from_tilted_loops_with(
     views: &[TiltedView],
     cfg: &UshapeConfig,
 ) -> Result<([Vec3; 2], Vec<f64>), UshapeError> {
-    check(normal, || "loop plane normal".into())?;
-    let Some(n) = normal.try_normalize(1e-12) else {
-        return Err(UshapeError::Line(LineError::ZeroDirection));
-    };
+    let n = direction(normal, || "loop plane normal".into())?;
     let mut b_h = [Vec3::zeros(); 2];
     for (i, f) in flat.iter().enumerate() {
-        check(f, || format!("beam {} flat line", i + 1))?;
-        let in_plane = f - n * n.dot(f);
-        b_h[i] = in_plane
+        let f = direction(f, || format!("beam {} flat line", i + 1))?;
+        b_h[i] = (f - n * n.dot(&f))
             .try_normalize(1e-9)
             .ok_or(UshapeError::Line(LineError::ZeroDirection))?;
     }
@@ -318,11 +315,7 @@ pub fn beam_dirs_from_tilted_loops_with(
     let mut y = nalgebra::DVector::<f64>::zeros(2 * views.len());
     let mut max_tilt_deg = 0.0f64;
     for (k, v) in views.iter().enumerate() {
-        check(&v.axis, || format!("view {k} axis"))?;
-        let ax = v
-            .axis
-            .try_normalize(1e-12)
-            .ok_or(UshapeError::Line(LineError::ZeroDirection))?;
+        let ax = direction(&v.axis, || format!("view {k} axis"))?;
         let an = ax.dot(&n);
         if an.abs() < 0.5 {
             return Err(UshapeError::AxisOffNormal {
@@ -332,9 +325,9 @@ pub fn beam_dirs_from_tilted_loops_with(
         max_tilt_deg = max_tilt_deg.max(an.abs().min(1.0).acos().to_degrees());
         let a_h = ax - n * an;
         for (i, line) in v.lines.iter().enumerate() {
-            check(line, || format!("view {k} beam {} line", i + 1))?;
+            let line = direction(line, || format!("view {k} beam {} line", i + 1))?;
             let m = n.cross(&b_h[i]);
-            let l = line - n * n.dot(line);
+            let l = line - n * n.dot(&line);
             let l = if l.dot(&b_h[i]) < 0.0 { -l } else { l };
             let row = 2 * k + i;
             y[row] = l.dot(&m).atan2(l.dot(&b_h[i]));
@@ -349,7 +342,14 @@ pub fn beam_dirs_from_tilted_loops_with(
             min_deg: cfg.min_axes_angle_deg,
         });
     }
-    let svd = a.clone().svd(true, true);
+    if !y.iter().all(|v| v.is_finite()) {
+        return Err(UshapeError::Numerical {
+            what: "tilted-loop turns",
+        });
+    }
+    let svd = crate::geometry::svd_dyn(a, true, true).ok_or(UshapeError::Numerical {
+        what: "tilted-loop design",
+    })?;
     let smax = svd.singular_values.max();
     let smin = svd.singular_values.min();
     // The inclination of a beam is seen only through how its turn differs from the
@@ -404,6 +404,17 @@ pub fn solve_loop_with(edges: &[LoopEdge], cfg: &UshapeConfig) -> Result<LoopRes
             chords_mm[beam as usize][pass] = (b - c).norm();
         }
     }
+    let chords_finite = chords_mm.iter().flatten().all(|c| c.is_finite());
+    if !(chords_finite
+        && midpoints
+            .iter()
+            .flatten()
+            .all(|m| m.iter().all(|v| v.is_finite())))
+    {
+        return Err(UshapeError::Numerical {
+            what: "beam chords",
+        });
+    }
     let crossing = beams_from_midpoints_with(&midpoints, cfg)?;
     Ok(LoopResult {
         chords_mm,
@@ -447,7 +458,7 @@ pub fn beams_from_midpoints_with(
     let cp = closest_points(&a, &b)?;
     let midpoint_sigma = cfg.edge_sigma_mm / std::f64::consts::SQRT_2;
     let crossing_covariance = crossing_jacobian_product(midpoints)? * midpoint_sigma.powi(2);
-    let crossing_sigma_mm = sigmas(&crossing_covariance, "crossing")?;
+    let crossing_sigma_mm = sigmas(&crossing_covariance, "crossing's uncertainty")?;
     Ok(LoopResult {
         crossing_flange: cp.midpoint,
         midpoints: *midpoints,
@@ -633,7 +644,7 @@ pub fn tip_eq13_with_sigma(
     let in_b = crossing_covariance + Mat3::identity() * cfg.edge_sigma_mm.powi(2) + angular;
     let covariance = r.transpose() * in_b * r;
     let tip_e = tip_eq13(flange, crossing_b);
-    let sigma_mm = sigmas(&covariance, "tip")?;
+    let sigma_mm = sigmas(&covariance, "tip's uncertainty")?;
     if !tip_e.iter().all(|v| v.is_finite()) {
         return Err(UshapeError::Numerical { what: "tip" });
     }
@@ -650,6 +661,13 @@ fn check_radius(radius: f64) -> Result<(), UshapeError> {
     } else {
         Err(UshapeError::BadRadius { radius })
     }
+}
+
+/// `v`'s unit direction, whatever its (finite) length: refused when not finite or zero.
+fn direction(v: &Vec3, what: impl FnOnce() -> String) -> Result<Vec3, UshapeError> {
+    check(v, what)?;
+    crate::geometry::unit_vector(v, "direction")
+        .map_err(|_| UshapeError::Line(LineError::ZeroDirection))
 }
 
 fn check(v: &Vec3, what: impl FnOnce() -> String) -> Result<(), UshapeError> {
@@ -867,6 +885,47 @@ mod tests {
         assert!(recovery_exact(&Vec3::x(), &Vec3::x(), ROD_R).is_err());
         assert!(recovery_exact(&Vec3::z(), &Vec3::x(), 0.0).is_err());
         assert!(recovery_eq12(f64::NAN, 1.0).is_err());
+    }
+
+    #[test]
+    fn overflowing_tilted_loop_input_is_answered_not_hung() {
+        // The proptest input that hung CI: a flat line at f64::MAX overflowed its
+        // projection to NaN, and nalgebra's SVD never returned on the NaN design.
+        let big = f64::MAX;
+        let normal = Vec3::new(0.0, -7773.29, 4708.14);
+        let flat = [
+            Vec3::new(-8529.49, big, big),
+            Vec3::new(6320.90, 1e-300, 9029.99),
+        ];
+        let views = [
+            TiltedView {
+                axis: Vec3::new(1918.0, 9070.52, -5221.57),
+                lines: [
+                    Vec3::new(6320.90, 1e-300, 9029.99),
+                    Vec3::new(7805.04, -2411.64, -8881.01),
+                ],
+            },
+            TiltedView {
+                axis: Vec3::new(-0.0, -6669.93, 8.5e-309),
+                lines: [
+                    Vec3::new(-3356.04, 1944.96, -2528.39),
+                    Vec3::new(-8010.65, 3822.63, big),
+                ],
+            },
+        ];
+        let scaled = flat.map(|f| f / f.amax());
+        let scaled_views = views.map(|v| TiltedView {
+            axis: v.axis / v.axis.amax(),
+            lines: v.lines.map(|l| l / l.amax()),
+        });
+        // Only directions count: the huge input answers as its scaled copy does.
+        let got = beam_dirs_from_tilted_loops(&normal, &flat, &views);
+        let scaled_got = beam_dirs_from_tilted_loops(&(normal / 1e4), &scaled, &scaled_views);
+        assert_eq!(format!("{got:?}"), format!("{scaled_got:?}"));
+        if let Ok((dirs, turns)) = got {
+            assert!(dirs.iter().all(|d| (d.norm() - 1.0).abs() < 1e-9));
+            assert!(turns.iter().all(|t| t.is_finite()));
+        }
     }
 
     #[test]
