@@ -196,7 +196,8 @@ fn read_record(path: &Path) -> Option<CalibrationRecord> {
     }
 }
 
-/// History files of one object directory, oldest first (names sort by time).
+/// History files of one object directory, oldest first: by time, then run id, then the
+/// collision suffix, as numbers (by name, run 10 would sort before run 9 within a second).
 fn history_files(dir: &Path) -> Vec<PathBuf> {
     let Ok(entries) = fs::read_dir(dir) else {
         return Vec::new();
@@ -209,8 +210,26 @@ fn history_files(dir: &Path) -> Vec<PathBuf> {
                 .is_some_and(|n| n.ends_with(".json") && n != LATEST && !n.starts_with('.'))
         })
         .collect();
-    files.sort();
+    files.sort_by_cached_key(|p| history_order(p));
     files
+}
+
+/// The sort key of a history file named `<time>-<run id>[-<k>].json`; a name of another
+/// shape sorts by itself, before its second.
+fn history_order(path: &Path) -> (String, u64, u64, String) {
+    let name = path.file_name().and_then(|n| n.to_str()).unwrap_or("");
+    let stem = name.strip_suffix(".json").unwrap_or(name);
+    let mut parts = stem.split('-');
+    let time = parts.next().unwrap_or("").to_string();
+    let number = |part: Option<&str>| part.and_then(|v| v.parse::<u64>().ok());
+    match (number(parts.next()), parts.next(), parts.next()) {
+        (Some(run), None, None) => (time, run, 1, String::new()),
+        (Some(run), Some(k), None) => match k.parse() {
+            Ok(k) => (time, run, k, String::new()),
+            Err(_) => (time, 0, 0, name.to_string()),
+        },
+        _ => (time, 0, 0, name.to_string()),
+    }
 }
 
 /// The object's latest valid record: `latest.json`, or the newest history file that
@@ -513,6 +532,34 @@ mod tests {
         }
         let files = history_files(&dir.path().join("results/t"));
         assert_eq!(files.len(), 2);
+    }
+
+    #[test]
+    fn history_sorts_run_ids_and_suffixes_as_numbers() {
+        let dir = tempfile::tempdir().unwrap();
+        let config = StorageConfig {
+            keep_history: 3,
+            ..cfg()
+        };
+        let mut s = Storage::open(dir.path(), config).unwrap();
+        let same_second = |id| CalibrationRecord {
+            finished_at: "2026-01-01T00:00:09Z".into(),
+            ..record("t", id, "[0,0,0]")
+        };
+        for id in [8, 9, 10, 10, 10] {
+            s.save(same_second(id)).unwrap();
+        }
+        let kept = history_files(&dir.path().join("results/t"));
+        let names: Vec<_> = kept.iter().filter_map(|p| p.file_name()).collect();
+        assert_eq!(
+            names,
+            [
+                "20260101T000009Z-10.json",
+                "20260101T000009Z-10-2.json",
+                "20260101T000009Z-10-3.json"
+            ],
+            "the newest three are kept, oldest first"
+        );
     }
 
     fn refused_files(dir: &Path, object: &str) -> Vec<PathBuf> {
