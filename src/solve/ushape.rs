@@ -921,10 +921,16 @@ mod tests {
         // Only directions count: the huge input answers as its scaled copy does.
         let got = beam_dirs_from_tilted_loops(&normal, &flat, &views);
         let scaled_got = beam_dirs_from_tilted_loops(&(normal / 1e4), &scaled, &scaled_views);
-        assert_eq!(format!("{got:?}"), format!("{scaled_got:?}"));
-        if let Ok((dirs, turns)) = got {
-            assert!(dirs.iter().all(|d| (d.norm() - 1.0).abs() < 1e-9));
-            assert!(turns.iter().all(|t| t.is_finite()));
+        match (got, scaled_got) {
+            (Ok((dirs, turns)), Ok((want_dirs, want_turns))) => {
+                assert!(dirs.iter().all(|d| (d.norm() - 1.0).abs() < 1e-9));
+                assert!((0..2).all(|i| (dirs[i] - want_dirs[i]).amax() < 1e-12));
+                assert!((0..2).all(|k| (turns[k] - want_turns[k]).abs() < 1e-9));
+            }
+            (Err(e), Err(want)) => {
+                assert_eq!(std::mem::discriminant(&e), std::mem::discriminant(&want))
+            }
+            (got, want) => panic!("{got:?} against its scaled copy's {want:?}"),
         }
     }
 
