@@ -417,6 +417,16 @@ mod tests {
         assert!(OptexCodec::new(f, 0.01, 85.0).is_ok());
     }
 
+    /// Maps `0..0xFF` onto every byte but STX (0x02), uniformly: a filter would reject one
+    /// byte in 256 and abort a long run (`.ci/stress`) on proptest's reject limit.
+    fn skip_stx(b: u8) -> u8 {
+        if b >= 0x02 {
+            b + 1
+        } else {
+            b
+        }
+    }
+
     proptest! {
         #[test]
         fn arbitrary_bytes_never_panic(bytes in proptest::collection::vec(any::<u8>(), 0..256)) {
@@ -437,7 +447,7 @@ mod tests {
         fn frames_in_garbage_are_all_recovered(
             counts in proptest::collection::vec(any::<i16>(), 1..20),
             garbage in proptest::collection::vec(
-                proptest::collection::vec(any::<u8>().prop_filter("no STX", |b| *b != 0x02), 0..12),
+                proptest::collection::vec((0u8..0xFF).prop_map(skip_stx), 0..12),
                 20),
         ) {
             let c = codec();
