@@ -771,16 +771,16 @@ mod tests {
         c
     }
 
-    async fn start(
-        config: Config,
-        io: DaemonIo,
-    ) -> (
+    /// A running test daemon: its address, metrics, stop sender, task and data dir.
+    type Started = (
         SocketAddr,
         Arc<Metrics>,
         tokio::sync::oneshot::Sender<()>,
         JoinHandle<Result<(), DaemonError>>,
         tempfile::TempDir,
-    ) {
+    );
+
+    async fn start(config: Config, io: DaemonIo) -> Started {
         let dir = tempfile::tempdir().unwrap();
         let d = Daemon::bind(config, dir.path().to_path_buf(), io)
             .await
@@ -795,15 +795,7 @@ mod tests {
     }
 
     /// A daemon on `clock` with no sensors that closes a session idle for 1 s.
-    async fn start_with_one_second_idle(
-        clock: &Arc<VirtualClock>,
-    ) -> (
-        SocketAddr,
-        Arc<Metrics>,
-        tokio::sync::oneshot::Sender<()>,
-        JoinHandle<Result<(), DaemonError>>,
-        tempfile::TempDir,
-    ) {
+    async fn start_with_one_second_idle(clock: &Arc<VirtualClock>) -> Started {
         let mut config = loopback_config();
         config.controller.idle_timeout_s = 1.0;
         let io = DaemonIo {
